@@ -1,0 +1,6 @@
+"""Numerical core: angles, noise models, Fisher information, optimal geometry (numpy/scipy only)."""
+
+from . import angles, fisher, noise
+from .noise import ConstantNoise, NoiseModel, RangeDependentNoise
+
+__all__ = ["ConstantNoise", "NoiseModel", "RangeDependentNoise", "angles", "fisher", "noise"]

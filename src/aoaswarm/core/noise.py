@@ -1,0 +1,111 @@
+r"""Bearing noise models (paper eq. 2, DESIGN section 3).
+
+A noise model maps the emitter-to-receiver range :math:`r` to the variance of one bearing
+sample. Besides the variance it exposes the information that a range-dependent variance
+carries about the range,
+
+.. math:: h(r) = \frac{1}{2}\left(\frac{\partial_r \sigma^2(r)}{\sigma^2(r)}\right)^2,
+
+which is the second FIM term of DESIGN section 4 (``h = 2 / r**2`` for ``r > r0`` under
+:class:`RangeDependentNoise`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ._validate import positive_scalar
+
+
+class NoiseModel:
+    """Interface: bearing-noise variance as a function of range (vectorized over ``r``)."""
+
+    def variance(self, r):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def dvariance_dr(self, r):  # pragma: no cover - interface
+        raise NotImplementedError
+
+    def std(self, r):
+        """Standard deviation of one bearing sample [rad]."""
+        return np.sqrt(self.variance(r))
+
+    def range_information(self, r):
+        r"""Information per sample on the range from the variance, :math:`(\sigma^{2\prime}/\sigma^2)^2/2`."""
+        ratio = self.dvariance_dr(r) / self.variance(r)
+        return 0.5 * ratio * ratio
+
+
+@dataclass(frozen=True)
+class RangeDependentNoise(NoiseModel):
+    r"""Distance-dependent bearing noise of the paper (eq. 2).
+
+    .. math::
+        \sigma^2(r) = \frac{a}{\mathrm{SNR}_0}\,\max\!\left(1, \frac{r^2}{r_0^2}\right)
+
+    Parameters
+    ----------
+    a : float
+        Path-loss constant (paper: 0.01).
+    snr0 : float
+        Minimum SNR, linear (our default 10; the paper gives none).
+    r0 : float
+        Range [m] below which the variance is constant (our default 1000 m).
+    """
+
+    a: float = 0.01
+    snr0: float = 10.0
+    r0: float = 1000.0
+
+    def __post_init__(self):
+        for name in ("a", "snr0", "r0"):
+            object.__setattr__(self, name, positive_scalar(name, getattr(self, name)))
+
+    @property
+    def beta(self) -> float:
+        r""":math:`\beta = a / (\mathrm{SNR}_0 r_0^2)` [rad^2 / m^2]."""
+        return self.a / (self.snr0 * self.r0 * self.r0)
+
+    @property
+    def floor(self) -> float:
+        r"""Variance for :math:`r \le r_0`, :math:`a / \mathrm{SNR}_0`."""
+        return self.a / self.snr0
+
+    def variance(self, r):
+        """Variance of one bearing sample [rad^2] at range ``r`` [m]."""
+        r = np.asarray(r, dtype=np.float64)
+        return np.where(r > self.r0, self.beta * r * r, self.floor)
+
+    def dvariance_dr(self, r):
+        """Derivative of the variance with respect to range (0 for ``r <= r0``)."""
+        r = np.asarray(r, dtype=np.float64)
+        return np.where(r > self.r0, 2.0 * self.beta * r, 0.0)
+
+    def range_information(self, r):
+        """``2 / r**2`` beyond ``r0``, else 0 (closed form, no division)."""
+        r = np.asarray(r, dtype=np.float64)
+        with np.errstate(divide="ignore"):
+            return np.where(r > self.r0, 2.0 / (r * r), 0.0)
+
+
+@dataclass(frozen=True)
+class ConstantNoise(NoiseModel):
+    """Range-independent bearing noise with standard deviation ``sigma`` [rad]."""
+
+    sigma: float = 0.01
+
+    def __post_init__(self):
+        object.__setattr__(self, "sigma", positive_scalar("sigma", self.sigma))
+
+    def variance(self, r):
+        r = np.asarray(r, dtype=np.float64)
+        return np.full(r.shape, self.sigma**2) if r.ndim else self.sigma**2
+
+    def dvariance_dr(self, r):
+        r = np.asarray(r, dtype=np.float64)
+        return np.zeros(r.shape) if r.ndim else 0.0
+
+    def range_information(self, r):
+        return self.dvariance_dr(r)

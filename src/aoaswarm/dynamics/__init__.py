@@ -1,0 +1,21 @@
+"""UAV motion: kinematics, constraints, wind."""
+
+from .constraints import (
+    Constraints,
+    pair_distances,
+    pair_violation,
+    range_violation,
+    total_violation,
+)
+from .kinematics import advance, candidate_headings, clip_turn
+
+__all__ = [
+    "Constraints",
+    "advance",
+    "candidate_headings",
+    "clip_turn",
+    "pair_distances",
+    "pair_violation",
+    "range_violation",
+    "total_violation",
+]

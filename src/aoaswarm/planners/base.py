@@ -1,0 +1,93 @@
+"""Planner interface: what a heading planner sees and returns (DESIGN section 6).
+
+The simulator calls :meth:`Planner.plan` once per step for all Monte Carlo runs at once.
+Shapes use ``B`` runs and ``M`` UAVs. The emitter truth is never part of a view.
+"""
+
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core.noise import NoiseModel
+from ..dynamics.constraints import Constraints
+
+
+@dataclass(frozen=True)
+class SwarmView:
+    """What the planners may know at one decision.
+
+    Attributes
+    ----------
+    positions : ndarray, shape (B, M, 2)
+        Current UAV positions (each UAV knows its own exactly).
+    headings : ndarray, shape (B, M)
+        Current headings :math:`u_i(k)` [rad].
+    estimate : ndarray, shape (B, 2)
+        Current emitter estimate of the (central) estimator.
+    info : ndarray, shape (B, 2, 2)
+        Accumulated information about the emitter position (inverse of the estimator's
+        position covariance), for accumulated objectives.
+    step : int
+        Index of the decision (0 for the first).
+    local_positions : ndarray, shape (B, M, M, 2), optional
+        ``local_positions[b, a, j]``: where agent ``a`` believes UAV ``j`` is (received over
+        the comms model; exact for ``j == a``). Distributed planners read only this.
+    local_headings : ndarray, shape (B, M, M), optional
+        Agent ``a``'s belief of UAV ``j``'s current heading.
+    local_estimates : ndarray, shape (B, M, 2), optional
+        Each agent's own emitter estimate.
+    """
+
+    positions: np.ndarray
+    headings: np.ndarray
+    estimate: np.ndarray
+    info: np.ndarray
+    step: int = 0
+    local_positions: np.ndarray | None = None
+    local_headings: np.ndarray | None = None
+    local_estimates: np.ndarray | None = None
+
+    @property
+    def batch(self) -> int:
+        return self.positions.shape[0]
+
+    @property
+    def n_uavs(self) -> int:
+        return self.positions.shape[1]
+
+
+@dataclass(frozen=True)
+class PlanningContext:
+    """Fixed parameters a planner needs: motion, constraints, noise model."""
+
+    speed: float
+    dt: float
+    constraints: Constraints
+    noise: NoiseModel
+    samples: int = 50
+    n_headings: int = 31
+
+
+class Planner(ABC):
+    """Heading planner: one call decides the next headings of every UAV in every run."""
+
+    #: short name used on the command line and in results
+    name: str = "planner"
+    #: whether the planner runs on a central node (its decision is then delayed)
+    centralized: bool = False
+
+    def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:  # noqa: B027
+        """Called once before a simulation; planners with per-run state reset it here."""
+
+    @abstractmethod
+    def plan(
+        self, view: SwarmView, context: PlanningContext, rng: np.random.Generator
+    ) -> np.ndarray:
+        """Next headings :math:`u(k+1)`, shape ``(B, M)``, each within the turn limit."""
+
+    def decision_delay(self, context: PlanningContext) -> float:
+        """Seconds between the measurements a decision uses and its application (0 = none)."""
+        return 0.0

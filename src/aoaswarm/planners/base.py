@@ -78,6 +78,10 @@ class Planner(ABC):
     name: str = "planner"
     #: whether the planner runs on a central node (its decision is then delayed)
     centralized: bool = False
+    #: whether ``plan`` draws from ``rng``; the simulator then calls it once per run (views
+    #: of batch 1, each with that run's own generator), so results do not depend on how runs
+    #: are batched or chunked. Deterministic planners leave it False and get whole batches.
+    per_run_rng: bool = False
 
     def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:  # noqa: B027
         """Called once before a simulation; planners with per-run state reset it here."""

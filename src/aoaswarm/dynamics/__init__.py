@@ -8,9 +8,11 @@ from .constraints import (
     total_violation,
 )
 from .kinematics import advance, candidate_headings, clip_turn
+from .wind import DrydenWind
 
 __all__ = [
     "Constraints",
+    "DrydenWind",
     "advance",
     "candidate_headings",
     "clip_turn",

@@ -1,0 +1,212 @@
+r"""Fast near-exact CRTO solver: coordinate descent on the additive sums, with restarts.
+
+The criterion depends on the joint choice only through :math:`(C, X, Y)`, sums of per-UAV
+terms (:mod:`.base`). Moving UAV ``i`` alone therefore costs ``n`` criterion evaluations:
+
+.. math:: S(s_i = j) = S_0 + \sum_{k \ne i} t_{k s_k} + t_{ij}, \qquad
+          V_i(j) = \rho_{ij} + \sum_{k \ne i} \pi_{ik}(j, s_k),
+
+and only the violation terms that involve UAV ``i`` change (the others are a constant of the
+move). A *sweep* gives every UAV in turn its lexicographically best candidate (violation
+first, then criterion) given the others; sweeps repeat until none moves. Because one UAV's
+turn shifts the sums only slightly, the criterion is nearly separable over UAVs and a few
+sweeps suffice. To escape the remaining local optima, especially those the pairwise
+collision / comms constraints create, the solver
+
+1. starts from several deterministic points (straight ahead, two Jacobi best-response
+   iterations from it, the two extreme turns, and spread quasi-random points), all
+   processed as one batch, and
+2. after the sweeps, tries joint moves of each pair of UAVs whose pairwise constraint is
+   active (all :math:`n^2` candidates of the pair), then sweeps again.
+
+The result is the lexicographic best over the starts. Deterministic: no random numbers,
+unless ``random_starts`` are requested with an ``rng``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...core import fisher
+from .base import HeadingProblem, lex_argmin, lex_better
+
+
+def _spread_starts(count: int, n: int, M: int) -> np.ndarray:
+    """``count`` deterministic, well-spread joint indices (additive recurrence per UAV)."""
+    if count <= 0:
+        return np.zeros((0, M), dtype=np.int64)
+    # irrational steps (square roots of primes) give a low-discrepancy pattern per UAV
+    primes = np.array([2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53])
+    alpha = np.sqrt(primes[np.arange(M) % primes.size]) % 1.0
+    r = np.arange(1, count + 1)[:, None]
+    return np.floor(((r * alpha[None, :] + 0.5 * np.arange(M) / M) % 1.0) * n).astype(np.int64)
+
+
+class _Descent:
+    """Coordinate-descent state over ``N`` rows (state ``bidx[r]``, one start per row)."""
+
+    def __init__(self, problem: HeadingProblem, bidx: np.ndarray, index: np.ndarray):
+        self.p = problem
+        self.bidx = bidx
+        self.idx = index.copy()
+        self.rows = np.arange(bidx.size)
+        _, M, n = problem.shape
+        self.M, self.n = M, n
+        self.karr = np.arange(M)
+        # per-row tables, the three sums stacked: T[r, q, i, s] for q in (C, X, Y)
+        self.T = np.stack([problem.c, problem.x, problem.y], axis=1)[bidx]
+        self.un = problem.unary[bidx]
+        self.prior = problem.prior[bidx]
+        self.unary_active = self.un.reshape(-1, M, n).max(axis=(0, 2)) > 0.0  # (M,)
+        self.pair_uav = problem.pair_active[bidx].any(axis=(0, 2))  # (M,)
+        self.evals = 0
+
+    def _current(self) -> np.ndarray:
+        """Contributions of the current choices, shape (N, M, 3)."""
+        return self.T[self.rows[:, None], :, self.karr[None, :], self.idx]
+
+    def _pair_column(self, i: int) -> np.ndarray:
+        """``sum_k pair[b, i, k, :, s_k]`` for every row, shape (N, n)."""
+        g = self.p.pair[self.bidx[:, None], i, self.karr[None, :], :, self.idx]  # (N, M, n)
+        return g.sum(axis=1)
+
+    def _move(self, i: int, cur: np.ndarray):
+        """Violation and criterion of every candidate of UAV ``i``, others fixed: (N, n) each."""
+        tot = cur.sum(axis=1) + self.prior  # (N, 3)
+        S = (tot - cur[:, i])[:, :, None] + self.T[:, :, i, :]  # (N, 3, n)
+        f = fisher.criterion_from_sums(S[:, 0], S[:, 1], S[:, 2], self.p.criterion)
+        self.evals += self.n
+        if self.pair_uav[i]:
+            return self.un[:, i, :] + self._pair_column(i), f
+        if self.unary_active[i]:
+            return self.un[:, i, :], f
+        return None, f
+
+    def best_responses(self) -> np.ndarray:
+        """Every UAV's best candidate given the others (a Jacobi step), shape (N, M)."""
+        cur = self._current()
+        out = np.empty_like(self.idx)
+        for i in range(self.M):
+            v, f = self._move(i, cur)
+            out[:, i] = np.argmin(f, axis=-1) if v is None else lex_argmin(v, f)
+        return out
+
+    def sweep(self) -> bool:
+        """One Gauss-Seidel pass over the UAVs; True if any row changed."""
+        changed = False
+        cur = self._current()
+        rows = self.rows
+        for i in range(self.M):
+            v, f = self._move(i, cur)
+            si = self.idx[:, i]
+            if v is None:
+                j = np.argmin(f, axis=-1)
+                acc = f[rows, j] < f[rows, si]
+            else:
+                j = lex_argmin(v, f)
+                acc = lex_better(v[rows, j], f[rows, j], v[rows, si], f[rows, si])
+            if acc.any():
+                changed = True
+                self.idx[:, i] = np.where(acc, j, si)
+                cur[:, i] = self.T[rows, :, i, self.idx[:, i]]
+        return changed
+
+    def pair_moves(self) -> bool:
+        """Joint moves of every pair with an active pairwise constraint; True if any changed."""
+        p = self.p
+        M, n = self.M, self.n
+        changed = False
+        for i in range(M - 1):
+            for k in range(i + 1, M):
+                rows = np.nonzero(p.pair_active[self.bidx, i, k])[0]
+                if rows.size == 0:
+                    continue
+                b = self.bidx[rows]
+                idx = self.idx[rows]
+                T = self.T[rows]  # (R, 3, M, n)
+                cur = T[np.arange(rows.size)[:, None], :, self.karr[None, :], idx]  # (R, M, 3)
+                other = cur.sum(axis=1) - cur[:, i] - cur[:, k] + self.prior[rows]
+                S = other[:, :, None, None] + T[:, :, i, :, None] + T[:, :, k, None, :]
+                f = fisher.criterion_from_sums(S[:, 0], S[:, 1], S[:, 2], p.criterion)
+                f = f.reshape(rows.size, n * n)
+                keep = (self.karr != i) & (self.karr != k)
+                gi = p.pair[b[:, None], i, self.karr[None, keep], :, idx[:, keep]].sum(axis=1)
+                gk = p.pair[b[:, None], k, self.karr[None, keep], :, idx[:, keep]].sum(axis=1)
+                v = (
+                    self.un[rows, i, :, None]
+                    + self.un[rows, k, None, :]
+                    + p.pair[b, i, k]
+                    + gi[:, :, None]
+                    + gk[:, None, :]
+                ).reshape(rows.size, n * n)
+                j = lex_argmin(v, f)
+                r = np.arange(rows.size)
+                cur_flat = idx[:, i] * n + idx[:, k]
+                acc = lex_better(v[r, j], f[r, j], v[r, cur_flat], f[r, cur_flat])
+                self.evals += n * n
+                if acc.any():
+                    changed = True
+                    self.idx[rows[acc], i] = j[acc] // n
+                    self.idx[rows[acc], k] = j[acc] % n
+        return changed
+
+
+def solve_fast(
+    problem: HeadingProblem,
+    *,
+    spread_starts: int = 3,
+    max_sweeps: int = 30,
+    max_rounds: int = 4,
+    random_starts: int = 0,
+    rng: np.random.Generator | None = None,
+) -> tuple[np.ndarray, int]:
+    """Coordinate descent with restarts and pair moves (see the module docstring).
+
+    Parameters
+    ----------
+    problem : HeadingProblem
+    spread_starts : int
+        Deterministic quasi-random starts added to the five structured ones.
+    max_sweeps : int
+        Cap on sweeps per round.
+    max_rounds : int
+        Cap on (sweeps, pair moves) rounds.
+    random_starts : int
+        Extra uniformly random starts (needs ``rng``); used for reference solutions.
+    rng : numpy.random.Generator, optional
+
+    Returns
+    -------
+    index : ndarray of int, shape (B, M)
+    n_evaluations : int
+        Criterion evaluations per state (upper bound: pair moves count as if every start
+        needed them).
+    """
+    B, M, n = problem.shape
+    center = np.full((B, M), n // 2, dtype=np.int64)
+    jd = _Descent(problem, np.arange(B), center)
+    jac1 = jd.best_responses()
+    jd.idx = jac1
+    jac2 = jd.best_responses()
+    fixed = [center, jac1, jac2, np.zeros_like(center), np.full_like(center, n - 1)]
+    spread = _spread_starts(spread_starts, n, M)
+    starts = np.concatenate(
+        [np.stack(fixed, axis=1), np.broadcast_to(spread, (B, *spread.shape))], axis=1
+    )
+    if random_starts > 0:
+        if rng is None:
+            raise ValueError("`rng` is required when `random_starts` > 0")
+        starts = np.concatenate([starts, rng.integers(0, n, size=(B, random_starts, M))], axis=1)
+    R = starts.shape[1]
+    bidx = np.repeat(np.arange(B), R)
+    d = _Descent(problem, bidx, starts.reshape(B * R, M))
+    for _ in range(max_rounds):
+        for _ in range(max_sweeps):
+            if not d.sweep():
+                break
+        if not d.pair_uav.any() or not d.pair_moves():
+            break
+    idx = d.idx.reshape(B, R, M)
+    v, f = problem.evaluate(idx)
+    j = lex_argmin(v, f)
+    return idx[np.arange(B), j], d.evals * R

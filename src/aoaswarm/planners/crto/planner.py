@@ -1,0 +1,386 @@
+r"""CRTO: centralized real-time heading optimization (paper section IV, DESIGN section 6).
+
+At step ``k`` the central node chooses every UAV's next heading from its candidate set
+:math:`u_i(k) + \mathrm{linspace}(-u_{max}, u_{max}, n)` (turn limit, eq. 39) to minimise
+
+.. math::
+    f\big(J(k+1)\big) \;\text{(instantaneous, eq. 37)} \quad\text{or}\quad
+    f\big(J_{acc}(k) + J(k+1)\big) \;\text{(accumulated)},
+
+where :math:`J(k+1)` is the Fisher information of the next positions
+:math:`p_i(k+1) = p_i(k) + v_0 T [\cos u_i, \sin u_i]` (eq. 38) around the current estimate
+:math:`\hat x_t(k)` and ``f`` the trace (A), determinant (D) or largest eigenvalue (E) of the
+CRLB, subject to the range, anti-collision and comms constraints (eqs. 40-43) as feasibility;
+when no joint candidate is feasible the least total violation wins (ties by the criterion).
+Central processing delays the decision by compute time plus comms latency
+(:meth:`CRTOPlanner.decision_delay`), the mechanism the paper blames for CRTO's accuracy loss.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Mapping
+
+import numpy as np
+
+from ...core import fisher
+from ...core._validate import as_float_array, positive_int, positive_scalar
+from ..base import Planner, PlanningContext, SwarmView
+from .base import OBJECTIVES, SOLVERS, HeadingSolution, build_problem
+from .evolutionary import solve_evolutionary
+from .exhaustive import MAX_JOINT, check_joint, solve_exhaustive
+from .fast import solve_fast
+
+#: float64 elements of the pair-violation tables held at once (about 64 MiB)
+_TABLE_ELEMENTS = 1 << 23
+
+_SOLVER_OPTIONS = {
+    "exhaustive": (),
+    "evolutionary": ("population", "generations", "elite", "crossover", "mutation"),
+    "fast": ("spread_starts", "max_sweeps", "max_rounds", "random_starts"),
+}
+_FLOAT_OPTIONS = ("crossover", "mutation")
+
+
+def _choice(name: str, value, allowed) -> str:
+    if not isinstance(value, str) or value not in allowed:
+        raise ValueError(f"`{name}` must be one of {tuple(allowed)}, got {value!r}")
+    return value
+
+
+def _solver_options(solver: str, options: Mapping | None) -> dict:
+    out = {}
+    for key, val in dict(options or {}).items():
+        if key not in _SOLVER_OPTIONS[solver]:
+            raise ValueError(
+                f"unknown option {key!r} for solver {solver!r}; allowed: "
+                f"{_SOLVER_OPTIONS[solver] or 'none'}"
+            )
+        if key in _FLOAT_OPTIONS:
+            out[key] = positive_scalar(key, val, allow_zero=True)
+        elif key == "random_starts":
+            out[key] = 0 if str(val).strip() in ("0", "0.0") else positive_int(key, val)
+        else:
+            out[key] = positive_int(key, val)
+    return out
+
+
+def optimize_headings(
+    positions,
+    headings,
+    estimate,
+    context: PlanningContext,
+    *,
+    objective: str = "instantaneous",
+    prior_info=None,
+    criterion: str = "trace",
+    solver: str = "fast",
+    n_headings: int | None = None,
+    rng: np.random.Generator | None = None,
+    max_joint: int = MAX_JOINT,
+    variance_term: bool = True,
+    options: Mapping | None = None,
+) -> HeadingSolution:
+    r"""Best next headings of every UAV (see the module docstring for the problem).
+
+    Parameters
+    ----------
+    positions : array_like, shape (B, M, 2)
+        Current UAV positions [m] (any leading batch shape ``(...)`` works in place of ``B``).
+    headings : array_like, shape (B, M)
+        Current headings :math:`u_i(k)` [rad].
+    estimate : array_like, shape (B, 2)
+        Current emitter estimate :math:`\hat x_t(k)` [m].
+    context : PlanningContext
+        Speed, time step, constraints, noise model, samples per step, default ``n_headings``.
+    objective : {"instantaneous", "accumulated"}
+        :math:`f(J(k+1))` (the paper) or :math:`f(J_{prior} + J(k+1))`.
+    prior_info : array_like, shape (B, 2, 2), optional
+        Accumulated information :math:`J_{acc}(k)`; required for ``"accumulated"``, ignored
+        for ``"instantaneous"``.
+    criterion : {"trace", "det", "max_eig"}
+        A-, D- or E-optimality of the CRLB.
+    solver : {"exhaustive", "evolutionary", "fast"}
+        Exact enumeration of all :math:`n^M` joint candidates, the genetic algorithm, or
+        coordinate descent with restarts (near-exact, scales to large ``M``).
+    n_headings : int, optional
+        Candidates per UAV (default ``context.n_headings``).
+    rng : numpy.random.Generator, optional
+        Required by ``"evolutionary"`` (and by ``"fast"`` with ``random_starts``).
+    max_joint : int
+        Largest :math:`n^M` the exhaustive solver accepts; beyond it raises ``ValueError``.
+    variance_term : bool
+        Include the range-dependent variance information (the paper's model).
+    options : mapping, optional
+        Solver settings: evolutionary ``population``, ``generations``, ``elite``,
+        ``crossover``, ``mutation``; fast ``spread_starts``, ``max_sweeps``, ``max_rounds``,
+        ``random_starts``.
+
+    Returns
+    -------
+    HeadingSolution
+        ``headings`` (B, M), ``index`` (B, M), ``value`` (B,), ``violation`` (B,) [m],
+        ``feasible`` (B,).
+    """
+    if not isinstance(context, PlanningContext):
+        raise ValueError(f"`context` must be a PlanningContext, got {type(context).__name__}")
+    objective = _choice("objective", objective, OBJECTIVES)
+    criterion = _choice("criterion", criterion, fisher.CRITERIA)
+    solver = _choice("solver", solver, SOLVERS)
+    n = positive_int("n_headings", context.n_headings if n_headings is None else n_headings)
+    max_joint = positive_int("max_joint", max_joint)
+    opts = _solver_options(solver, options)
+    if rng is not None and not isinstance(rng, np.random.Generator):
+        raise ValueError(f"`rng` must be a numpy.random.Generator, got {type(rng).__name__}")
+    if rng is None and (solver == "evolutionary" or opts.get("random_starts", 0) > 0):
+        raise ValueError(f"solver={solver!r} needs `rng` (a numpy.random.Generator)")
+
+    p = as_float_array("positions", positions, last_dims=(-1, 2))
+    u = as_float_array("headings", headings, last_dims=(-1,))
+    e = as_float_array("estimate", estimate, last_dims=(2,))
+    M = p.shape[-2]
+    if M < 1:
+        raise ValueError(f"`positions` must hold at least one UAV, got shape {p.shape}")
+    if u.shape[-1] != M:
+        raise ValueError(
+            f"`headings` must have shape (..., {M}) to match `positions`, got {u.shape}"
+        )
+    shapes = [p.shape[:-2], u.shape[:-1], e.shape[:-1]]
+    J0 = None
+    if objective == "accumulated":
+        if prior_info is None:
+            raise ValueError("objective='accumulated' needs `prior_info` (shape (B, 2, 2))")
+        J0 = as_float_array("prior_info", prior_info, last_dims=(2, 2))
+        shapes.append(J0.shape[:-2])
+    try:
+        batch = np.broadcast_shapes(*shapes)
+    except ValueError as exc:
+        raise ValueError(
+            "batch shapes of `positions`, `headings`, `estimate`"
+            + (", `prior_info`" if J0 is not None else "")
+            + f" do not broadcast: {shapes}"
+        ) from exc
+    if solver == "exhaustive":
+        check_joint(n, M, max_joint)
+
+    B = int(np.prod(batch, dtype=np.int64))
+    p = np.broadcast_to(p, (*batch, M, 2)).reshape(B, M, 2)
+    u = np.broadcast_to(u, (*batch, M)).reshape(B, M)
+    e = np.broadcast_to(e, (*batch, 2)).reshape(B, 2)
+    if J0 is not None:
+        J0 = np.broadcast_to(J0, (*batch, 2, 2)).reshape(B, 2, 2)
+
+    per_state = M * M * n * n + 8 * M * n
+    step = max(1, _TABLE_ELEMENTS // per_state)
+    idx = np.zeros((B, M), dtype=np.int64)
+    heads = np.zeros((B, M))
+    value = np.zeros(B)
+    viol = np.zeros(B)
+    n_eval = 0
+    for lo in range(0, B, step):
+        sl = slice(lo, min(lo + step, B))
+        prob = build_problem(
+            p[sl],
+            u[sl],
+            e[sl],
+            speed=context.speed,
+            dt=context.dt,
+            constraints=context.constraints,
+            noise=context.noise,
+            samples=context.samples,
+            n_headings=n,
+            criterion=criterion,
+            prior_info=None if J0 is None else J0[sl],
+            variance_term=bool(variance_term),
+        )
+        if solver == "exhaustive":
+            ix, n_eval = solve_exhaustive(prob, max_joint=max_joint)
+        elif solver == "evolutionary":
+            ix, n_eval = solve_evolutionary(prob, rng=rng, **opts)
+        else:
+            ix, n_eval = solve_fast(prob, rng=rng, **opts)
+        v, f = prob.evaluate(ix)
+        idx[sl], viol[sl], value[sl] = ix, v, f
+        heads[sl] = np.take_along_axis(prob.candidates, ix[..., None], axis=-1)[..., 0]
+    return HeadingSolution(
+        headings=heads.reshape(*batch, M),
+        index=idx.reshape(*batch, M),
+        value=value.reshape(batch),
+        violation=viol.reshape(batch),
+        feasible=(viol == 0.0).reshape(batch),
+        solver=solver,
+        n_evaluations=int(n_eval),
+    )
+
+
+def _parse_bool(name: str, value) -> bool:
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    text = str(value).strip().lower()
+    if text in ("1", "true", "yes", "on"):
+        return True
+    if text in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"`{name}` must be true or false, got {value!r}")
+
+
+class CRTOPlanner(Planner):
+    """Centralized real-time optimization planner (paper section IV).
+
+    Parameters
+    ----------
+    objective : {"instantaneous", "accumulated"}
+        Accumulated uses ``view.info`` as :math:`J_{acc}(k)`.
+    criterion : {"trace", "det", "max_eig"}
+    solver : {"exhaustive", "evolutionary", "fast"}
+    n_headings : int, optional
+        Candidates per UAV (default ``context.n_headings``).
+    compute_delay_s : float or "measured"
+        Central compute time [s] charged to each decision; ``"measured"`` times one
+        single-swarm decision of this solver on this machine (cached per ``M``).
+    comms_latency_s : float
+        Latency [s] of gathering the measurements and distributing the headings.
+    max_joint : int
+        Exhaustive solver's limit on :math:`n^M`.
+    variance_term : bool
+        Include the range-dependent variance information.
+    **solver_options
+        Passed to the solver (see :func:`optimize_headings`).
+
+    Every option also accepts its string form (``"31"``, ``"2.5"``, ``"false"``), as given by
+    ``aoaswarm simulate --planner-option KEY=VALUE``.
+    """
+
+    name = "crto"
+    centralized = True
+
+    def __init__(
+        self,
+        *,
+        objective: str = "instantaneous",
+        criterion: str = "trace",
+        solver: str = "fast",
+        n_headings=None,
+        compute_delay_s=0.0,
+        comms_latency_s=0.0,
+        max_joint=MAX_JOINT,
+        variance_term=True,
+        **solver_options,
+    ):
+        self.objective = _choice("objective", objective, OBJECTIVES)
+        self.criterion = _choice("criterion", criterion, fisher.CRITERIA)
+        self.solver = _choice("solver", solver, SOLVERS)
+        self.n_headings = None if n_headings is None else positive_int("n_headings", n_headings)
+        if isinstance(compute_delay_s, str) and compute_delay_s.strip() == "measured":
+            self.compute_delay_s: float | str = "measured"
+        else:
+            self.compute_delay_s = positive_scalar(
+                "compute_delay_s", compute_delay_s, allow_zero=True
+            )
+        self.comms_latency_s = positive_scalar("comms_latency_s", comms_latency_s, allow_zero=True)
+        self.max_joint = positive_int("max_joint", max_joint)
+        self.variance_term = _parse_bool("variance_term", variance_term)
+        self.solver_options = _solver_options(self.solver, solver_options)
+        # the GA draws random numbers: the simulator then calls it once per run with that
+        # run's generator, so results do not depend on batching (planners.base)
+        self.per_run_rng = self.solver == "evolutionary" or bool(
+            self.solver_options.get("random_starts", 0)
+        )
+        self._n_uavs: int | None = None
+        self._measured: dict[tuple, float] = {}
+        self._wall_s = 0.0
+        self._states = 0
+        self._calls = 0
+
+    def __repr__(self) -> str:
+        return (
+            f"CRTOPlanner(objective={self.objective!r}, criterion={self.criterion!r}, "
+            f"solver={self.solver!r}, n_headings={self.n_headings}, "
+            f"compute_delay_s={self.compute_delay_s!r}, comms_latency_s={self.comms_latency_s})"
+        )
+
+    # -- Planner interface -------------------------------------------------------------
+
+    def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:
+        self._n_uavs = int(n_uavs)
+        self._wall_s, self._states, self._calls = 0.0, 0, 0
+        if self.solver == "exhaustive":
+            n = self.n_headings or context.n_headings
+            check_joint(n, n_uavs, self.max_joint)
+
+    def solve(
+        self,
+        positions,
+        headings,
+        estimate,
+        context: PlanningContext,
+        *,
+        info=None,
+        rng: np.random.Generator | None = None,
+    ) -> HeadingSolution:
+        """:func:`optimize_headings` with this planner's settings."""
+        return optimize_headings(
+            positions,
+            headings,
+            estimate,
+            context,
+            objective=self.objective,
+            prior_info=info if self.objective == "accumulated" else None,
+            criterion=self.criterion,
+            solver=self.solver,
+            n_headings=self.n_headings,
+            rng=rng,
+            max_joint=self.max_joint,
+            variance_term=self.variance_term,
+            options=self.solver_options,
+        )
+
+    def plan(self, view: SwarmView, context: PlanningContext, rng: np.random.Generator):
+        """Next headings ``(B, M)`` for every run (see :func:`optimize_headings`)."""
+        t0 = time.perf_counter()
+        sol = self.solve(
+            view.positions, view.headings, view.estimate, context, info=view.info, rng=rng
+        )
+        self._wall_s += time.perf_counter() - t0
+        self._states += int(np.prod(sol.value.shape, dtype=np.int64))
+        self._calls += 1
+        self._n_uavs = view.n_uavs
+        return sol.headings
+
+    def decision_delay(self, context: PlanningContext) -> float:
+        """Compute time + comms latency [s] of one decision."""
+        return self.compute_time_s(context) + self.comms_latency_s
+
+    # -- timing ------------------------------------------------------------------------
+
+    @property
+    def decision_time_s(self) -> float:
+        """Mean wall time [s] per swarm decision so far (batch wall time / states); NaN if none."""
+        return self._wall_s / self._states if self._states else float("nan")
+
+    def compute_time_s(self, context: PlanningContext, *, n_uavs: int | None = None) -> float:
+        """Compute delay [s]: the configured value, or a measured single-swarm decision."""
+        if self.compute_delay_s != "measured":
+            return float(self.compute_delay_s)
+        M = n_uavs or self._n_uavs
+        if M is None:
+            raise ValueError("compute_delay_s='measured' needs the number of UAVs: call reset()")
+        key = (M, self.n_headings or context.n_headings, context)
+        if key not in self._measured:
+            self._measured[key] = self._measure(context, M)
+        return self._measured[key]
+
+    def _measure(self, context: PlanningContext, M: int, repeats: int = 5) -> float:
+        """Median wall time of one decision for a paper-like swarm of ``M`` UAVs."""
+        k = np.arange(M)
+        pos = np.stack([-10000.0 + 400.0 * (k % 3), -5000.0 - 400.0 * (k // 3)], axis=-1)
+        head = np.full(M, np.pi / 2)
+        est = np.zeros(2)
+        info = np.eye(2) * 1e-6
+        rng = np.random.default_rng(0)
+        times = []
+        for _ in range(repeats + 1):
+            t0 = time.perf_counter()
+            self.solve(pos[None], head[None], est[None], context, info=info[None], rng=rng)
+            times.append(time.perf_counter() - t0)
+        return float(np.median(times[1:]))

@@ -1,0 +1,33 @@
+"""Emitter estimators (DESIGN sections 3-4, 10): measurements, batch and recursive estimators.
+
+- :func:`measure`: N noisy bearings per sensor and their sufficient statistics;
+- :func:`ple`, :func:`bc_ple`, :func:`wiv`: closed-form pseudo-linear estimators;
+- :func:`ml`: batched maximum likelihood, ``model="bearing"`` or ``"full"``;
+- :class:`EKF`, :class:`PLKF`: recursive filters (stationary or constant-velocity emitter);
+- :func:`initial_estimate`: filter start from one step's bearings.
+"""
+
+from .base import EstimateResult, FilterState, RecursiveEstimator
+from .ekf import EKF, FLAG_ON_SENSOR, PLKF, KalmanState, nees
+from .initial import initial_estimate
+from .measurement import Measurement, measure
+from .ml import ml
+from .pseudolinear import bc_ple, ple, wiv
+
+__all__ = [
+    "EKF",
+    "FLAG_ON_SENSOR",
+    "PLKF",
+    "EstimateResult",
+    "FilterState",
+    "KalmanState",
+    "Measurement",
+    "RecursiveEstimator",
+    "bc_ple",
+    "initial_estimate",
+    "measure",
+    "ml",
+    "nees",
+    "ple",
+    "wiv",
+]

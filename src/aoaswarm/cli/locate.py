@@ -1,0 +1,99 @@
+"""``aoaswarm locate``: emitter position from bearings (PLE, BC-PLE, WIV or ML)."""
+
+from __future__ import annotations
+
+import math
+import re
+import sys
+
+import numpy as np
+
+from ._common import UsageError, emit_json, parse_floats, parse_points
+
+METHODS = ("ple", "bc_ple", "wiv", "ml")
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.,eE+-]*$")
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "locate",
+        help="estimate the emitter position from bearings",
+        description=(
+            "Estimate the emitter position from one bearing per sensor (mean of --samples "
+            "samples each). Bearings are radians counter-clockwise from +x unless "
+            "--bearings-deg. Noise: the paper's range-dependent model (--a, --snr0, --r0)."
+        ),
+    )
+    # let values such as "-4000,-3000" or "-1.5e3,2" follow --sensors / --bearings
+    # (argparse would otherwise read them as unknown options)
+    if hasattr(p, "_negative_number_matcher"):
+        p._negative_number_matcher = _NEGATIVE_VALUE
+    p.add_argument(
+        "--sensors", nargs="+", required=True, metavar="X,Y", help="sensor positions [m]"
+    )
+    p.add_argument("--bearings", required=True, metavar="B1,B2,...", help="one per sensor")
+    p.add_argument("--bearings-deg", action="store_true", help="bearings are in degrees")
+    p.add_argument("--method", choices=METHODS, default="ml", help="estimator (default ml)")
+    p.add_argument("--samples", default="1", metavar="N", help="samples per bearing (default 1)")
+    p.add_argument("--a", default="0.01", help="noise constant a (default 0.01)")
+    p.add_argument("--snr0", default="10", help="SNR0, linear (default 10)")
+    p.add_argument("--r0", default="1000", help="range r0 [m] of the variance floor (default 1000)")
+    p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.set_defaults(func=run)
+
+
+def _positive(text: str, option: str, *, integer: bool = False):
+    try:
+        v = int(text) if integer else float(text)
+    except ValueError:
+        kind = "an integer" if integer else "a number"
+        raise UsageError(f"{option}: expected {kind}, got {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise UsageError(f"{option}: must be positive, got {text!r}")
+    return v
+
+
+def run(args) -> int:
+    from ..core.noise import RangeDependentNoise
+    from ..estimators import bc_ple, ml, ple, wiv
+
+    sensors = parse_points(args.sensors, option="--sensors")
+    bearings = parse_floats(args.bearings, option="--bearings")
+    if bearings.shape[0] != sensors.shape[0]:
+        raise UsageError(
+            f"--bearings: got {bearings.shape[0]} bearings for {sensors.shape[0]} sensors"
+        )
+    if args.bearings_deg:
+        bearings = np.deg2rad(bearings)
+    n = _positive(args.samples, "--samples", integer=True)
+    noise = RangeDependentNoise(
+        a=_positive(args.a, "--a"),
+        snr0=_positive(args.snr0, "--snr0"),
+        r0=_positive(args.r0, "--r0"),
+    )
+    if args.method == "ple":
+        res = ple(sensors, bearings, noise=noise, samples=n)
+    elif args.method == "bc_ple":
+        res = bc_ple(sensors, bearings, noise=noise, samples=n)
+    elif args.method == "wiv":
+        res = wiv(sensors, bearings, noise=noise, samples=n)
+    else:
+        res = ml(sensors, bearings, noise=noise, samples=n)
+    out = {
+        "x": res.x,
+        "cov": res.cov,
+        "success": bool(res.success),
+        "method": args.method,
+        "n_iter": int(res.n_iter),
+    }
+    if args.json:
+        emit_json(out)
+        return 0
+    x = res.x
+    sd = np.sqrt(np.diag(res.cov)) if np.all(np.isfinite(res.cov)) else (math.inf, math.inf)
+    sys.stdout.write(
+        f"method {args.method}: x = ({x[0]:.3f}, {x[1]:.3f}) m, "
+        f"std = ({sd[0]:.3f}, {sd[1]:.3f}) m, success {bool(res.success)} ({res.message}), "
+        f"{int(res.n_iter)} iterations\n"
+    )
+    return 0

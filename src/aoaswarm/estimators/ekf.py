@@ -1,0 +1,286 @@
+r"""Recursive bearing-only filters: extended Kalman filter and pseudo-linear Kalman filter.
+
+State :math:`x = (x, y)` for a stationary emitter (``motion="static"``, :math:`F = I`, the
+paper) or :math:`x = (x, y, v_x, v_y)` for a constant-velocity emitter (``motion="cv"``).
+Both filters are batched over Monte Carlo runs: means ``(B, n)``, covariances
+``(B, n, n)``; one :meth:`update` processes the ``M`` bearings of a step sequentially
+(sensor by sensor), each a scalar update in Joseph form
+
+.. math::
+    K = P H^T / (H P H^T + R), \quad x \leftarrow x + K\nu, \quad
+    P \leftarrow (I - KH) P (I - KH)^T + K R K^T,
+
+which keeps :math:`P` symmetric positive definite for any gain.
+
+EKF: :math:`H = \nabla\phi_i = (-\Delta y, \Delta x, 0, 0)/r^2` at the current estimate,
+wrapped innovation :math:`\nu = \mathrm{wrap}_\pi(\bar\phi_i - \phi_i(\hat x))`,
+:math:`R = \sigma^2(\hat r_i)/N` (noise model at the current estimated range, N samples).
+
+PLKF (pseudo-linear KF): the linear pseudo-measurement of :mod:`.pseudolinear`,
+:math:`H = (\sin\bar\phi_i, -\cos\bar\phi_i, 0, 0)`, :math:`\nu = H(s_i - \hat x)`,
+:math:`R = \hat r_i^2\sigma^2(\hat r_i)/N`. It needs no linearization about the estimate but
+inherits the PLE's bias (:math:`H` is correlated with the pseudo-noise).
+
+Motion: ``static``: :math:`P \leftarrow P + q\,\Delta t\, I` (``process_noise`` q in
+m^2/s; 0 is the paper's fixed emitter). ``cv``: :math:`F = [[I, \Delta t I], [0, I]]`,
+white-noise acceleration :math:`Q = q [[\Delta t^3/3\, I, \Delta t^2/2\, I], [\Delta t^2/2\,
+I, \Delta t\, I]]` (q in m^2/s^3), as Stone Soup's ``ConstantVelocity``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core._validate import as_float_array, positive_int, positive_scalar
+from ._common import check_noise
+from .base import FilterState, RecursiveEstimator
+
+MOTIONS = ("static", "cv")
+
+#: bit of :attr:`KalmanState.flags`: a bearing was skipped because the estimate was within
+#: ``min_range`` of its sensor (the bearing and its Jacobian are undefined there)
+FLAG_ON_SENSOR = 1
+
+
+@dataclass(frozen=True)
+class KalmanState(FilterState):
+    """:class:`~.base.FilterState` with per-run diagnostics.
+
+    Attributes
+    ----------
+    flags : ndarray of int, shape (B,)
+        Bit field accumulated over updates (:data:`FLAG_ON_SENSOR`).
+    """
+
+    flags: np.ndarray | None = None
+
+
+def _state_dim(motion: str) -> int:
+    return 2 if motion == "static" else 4
+
+
+@dataclass(frozen=True)
+class _KalmanFilter(RecursiveEstimator):
+    motion: str = "static"
+    process_noise: float = 0.0
+    min_range: float = 1e-3
+
+    def __post_init__(self):
+        if self.motion not in MOTIONS:
+            raise ValueError(f"`motion` must be one of {MOTIONS}, got {self.motion!r}")
+        object.__setattr__(
+            self,
+            "process_noise",
+            positive_scalar("process_noise", self.process_noise, allow_zero=True),
+        )
+        object.__setattr__(self, "min_range", positive_scalar("min_range", self.min_range))
+
+    @property
+    def dim(self) -> int:
+        """State dimension ``n`` (2 static, 4 constant velocity)."""
+        return _state_dim(self.motion)
+
+    # ------------------------------------------------------------------ interface
+    def initialize(self, x0, P0) -> KalmanState:
+        """State from a prior mean ``(B, n)`` or ``(n,)`` and covariance ``(B, n, n)`` or
+        ``(n, n)`` (broadcast together). ``P0`` must be symmetric positive definite."""
+        n = self.dim
+        x = as_float_array("x0", x0, last_dims=(n,))
+        P = as_float_array("P0", P0, last_dims=(n, n))
+        if x.ndim > 2 or P.ndim > 3:
+            raise ValueError(
+                f"`x0` must be (B, {n}) or ({n},) and `P0` (B, {n}, {n}) or ({n}, {n}); "
+                f"got {x.shape} and {P.shape}"
+            )
+        B = max(x.shape[0] if x.ndim == 2 else 1, P.shape[0] if P.ndim == 3 else 1)
+        try:
+            x = np.array(np.broadcast_to(x, (B, n)))
+            P = np.array(np.broadcast_to(P, (B, n, n)))
+        except ValueError as exc:
+            raise ValueError(f"batch sizes of `x0` {x.shape} and `P0` {P.shape} differ") from exc
+        if not np.allclose(P, np.swapaxes(P, -1, -2), rtol=1e-9, atol=0.0):
+            raise ValueError("`P0` must be symmetric")
+        try:
+            np.linalg.cholesky(P)
+        except np.linalg.LinAlgError:
+            raise ValueError("`P0` must be positive definite") from None
+        return KalmanState(x=x, P=P, flags=np.zeros(B, dtype=np.int64))
+
+    def predict(self, state: FilterState, dt: float) -> KalmanState:
+        """Time update over ``dt`` seconds (``dt >= 0``)."""
+        dt = positive_scalar("dt", dt, allow_zero=True)
+        x, P, flags = self._unpack(state)
+        q = self.process_noise
+        if self.motion == "static":
+            if q > 0.0:
+                P = P + (q * dt) * np.eye(2)
+            return KalmanState(x=x, P=P, flags=flags)
+        F = np.eye(4)
+        F[0, 2] = F[1, 3] = dt
+        x = x @ F.T
+        P = F @ P @ F.T
+        if q > 0.0:
+            Q = np.zeros((4, 4))
+            Q[0, 0] = Q[1, 1] = q * dt**3 / 3.0
+            Q[2, 2] = Q[3, 3] = q * dt
+            Q[0, 2] = Q[2, 0] = Q[1, 3] = Q[3, 1] = q * dt**2 / 2.0
+            P = P + Q
+        return KalmanState(x=x, P=P, flags=flags)
+
+    def update(
+        self, state: FilterState, sensors, bearings, noise, *, samples=1, mask=None
+    ) -> KalmanState:
+        """Sequential scalar updates with the bearings of one step.
+
+        Parameters
+        ----------
+        state : FilterState
+            Prior, ``x (B, n)``, ``P (B, n, n)``.
+        sensors : array_like, shape (B, M, 2) or (M, 2)
+            Sensor positions [m] at the measurement time.
+        bearings : array_like, shape (B, M) or (M,)
+            Mean bearings [rad]. NaN is allowed only where ``mask`` is False.
+        noise : NoiseModel
+            Per-sample bearing variance; ``R`` uses it at the current estimated range.
+        samples : int
+            ``N``, samples averaged into each bearing (``R`` is divided by it).
+        mask : array_like of bool, shape (B, M), optional
+            Bearings received; False skips that sensor's update (lost or delayed message).
+
+        Returns
+        -------
+        KalmanState
+            Posterior; runs where a bearing was skipped because the estimate was on the
+            sensor carry :data:`FLAG_ON_SENSOR` in ``flags``. Never NaN for finite input.
+        """
+        check_noise(noise)
+        n = positive_int("samples", samples)
+        x, P, flags = self._unpack(state)
+        B = x.shape[0]
+        s, z, m = _check_measurements(sensors, bearings, mask, B)
+        # batch-last working layout: x (n, B), P (n, n, B) make every slice contiguous
+        xt = np.ascontiguousarray(x.T)
+        Pt = np.ascontiguousarray(np.moveaxis(P, 0, -1))
+        cz, sz = np.cos(z), np.sin(z)
+        for j in range(s.shape[1]):
+            h0, h1, nu, R, ok = self._linearize(xt, s[:, j], cz[:, j], sz[:, j], noise, n)
+            use = m[:, j] & ok
+            flags = flags | np.where(m[:, j] & ~ok, FLAG_ON_SENSOR, 0)
+            pht = Pt[:, 0] * h0 + Pt[:, 1] * h1  # P H^T, (n, B)
+            S = h0 * pht[0] + h1 * pht[1] + R
+            K = pht * (use / S)
+            xt += K * nu
+            # Joseph form (I - K H) P (I - K H)^T + K R K^T, evaluated as the two products
+            # T = (I - K H) P = P - K (P H^T)^T and T (I - K H)^T = T - (T H^T) K^T
+            T = Pt - K[:, None] * pht[None, :]
+            th = T[:, 0] * h0 + T[:, 1] * h1
+            Pt = T - th[:, None] * K[None, :] + (R * K)[:, None] * K[None, :]
+            Pt = 0.5 * (Pt + Pt.transpose(1, 0, 2))
+        x = np.ascontiguousarray(xt.T)
+        P = np.ascontiguousarray(np.moveaxis(Pt, -1, 0))
+        return KalmanState(x=x, P=P, flags=flags)
+
+    # ------------------------------------------------------------------ internals
+    def _unpack(self, state):
+        if not isinstance(state, FilterState):
+            raise ValueError(f"`state` must be a FilterState, got {type(state).__name__}")
+        x, P = np.asarray(state.x, dtype=np.float64), np.asarray(state.P, dtype=np.float64)
+        n = self.dim
+        if x.ndim != 2 or x.shape[1] != n or P.shape != (x.shape[0], n, n):
+            raise ValueError(
+                f"`state` must hold x (B, {n}) and P (B, {n}, {n}) for motion={self.motion!r}; "
+                f"got {x.shape} and {P.shape}"
+            )
+        flags = getattr(state, "flags", None)
+        if flags is None:
+            flags = np.zeros(x.shape[0], dtype=np.int64)
+        return x, P, flags
+
+    def _linearize(self, x, s, cz, sz, noise, n):  # pragma: no cover - interface
+        """``x (n, B)``, sensor ``s (B, 2)`` -> ``h0, h1, nu, R, ok``, each ``(B,)``."""
+        raise NotImplementedError
+
+
+def _check_measurements(sensors, bearings, mask, B):
+    s = as_float_array("sensors", sensors, last_dims=(-1, 2))
+    if s.ndim == 2:
+        s = s[None]
+    if s.ndim != 3 or s.shape[0] not in (1, B):
+        raise ValueError(f"`sensors` must have shape ({B}, M, 2) or (M, 2), got {s.shape}")
+    M = s.shape[1]
+    z = np.asarray(bearings, dtype=np.float64)
+    if z.ndim == 1:
+        z = z[None]
+    if z.ndim != 2 or z.shape[1] != M or z.shape[0] not in (1, B):
+        raise ValueError(f"`bearings` must have shape ({B}, {M}) or ({M},), got {z.shape}")
+    z = np.broadcast_to(z, (B, M))
+    if mask is None:
+        m = np.ones((B, M), dtype=bool)
+    else:
+        m = np.asarray(mask)
+        if m.dtype != bool:
+            raise ValueError(f"`mask` must be boolean, got dtype {m.dtype}")
+        if m.ndim == 1:
+            m = m[None]
+        if m.ndim != 2 or m.shape[1] != M or m.shape[0] not in (1, B):
+            raise ValueError(f"`mask` must have shape ({B}, {M}), got {m.shape}")
+        m = np.broadcast_to(m, (B, M))
+    if not np.all(np.isfinite(z[m])):
+        raise ValueError("`bearings` contains NaN or inf where `mask` is True")
+    z = np.where(m, z, 0.0)
+    return np.broadcast_to(s, (B, M, 2)), z, m
+
+
+@dataclass(frozen=True)
+class EKF(_KalmanFilter):
+    """Bearing-only extended Kalman filter (module docstring).
+
+    Parameters
+    ----------
+    motion : {"static", "cv"}
+        Stationary emitter (state ``(x, y)``) or constant velocity (``(x, y, vx, vy)``).
+    process_noise : float
+        ``q`` of the motion model (0: deterministic).
+    min_range : float
+        Estimated ranges [m] below which a bearing is skipped and flagged.
+    """
+
+    def _linearize(self, x, s, cz, sz, noise, n):
+        dx = x[0] - s[:, 0]
+        dy = x[1] - s[:, 1]
+        r2 = dx * dx + dy * dy
+        ok = r2 >= self.min_range * self.min_range
+        r2 = np.maximum(r2, self.min_range * self.min_range)
+        nu = np.arctan2(sz * dx - cz * dy, cz * dx + sz * dy)  # wrap(z - phi(x))
+        R = noise.variance(np.sqrt(r2)) / n
+        return -dy / r2, dx / r2, nu, R, ok
+
+
+@dataclass(frozen=True)
+class PLKF(_KalmanFilter):
+    """Pseudo-linear Kalman filter (module docstring); same interface as :class:`EKF`."""
+
+    def _linearize(self, x, s, cz, sz, noise, n):
+        dx = x[0] - s[:, 0]
+        dy = x[1] - s[:, 1]
+        r2 = np.maximum(dx * dx + dy * dy, self.min_range * self.min_range)
+        nu = -(sz * dx - cz * dy)  # H (s - x)
+        R = r2 * noise.variance(np.sqrt(r2)) / n
+        return sz, -cz, nu, R, np.ones(x.shape[1], dtype=bool)
+
+
+def nees(state: FilterState, truth) -> np.ndarray:
+    r"""Normalized estimation error squared :math:`(x - \hat x)^T P^{-1} (x - \hat x)`, ``(B,)``.
+
+    ``truth`` has the state's shape ``(B, n)`` (or ``(n,)``), or ``(B, 2)`` / ``(2,)`` to score
+    the position block only.
+    """
+    t = as_float_array("truth", truth, last_dims=(-1,))
+    x, P = np.asarray(state.x), np.asarray(state.P)
+    k = t.shape[-1]
+    if k not in (2, x.shape[-1]):
+        raise ValueError(f"`truth` must have {x.shape[-1]} or 2 components, got {t.shape}")
+    e = np.broadcast_to(t, (x.shape[0], k)) - x[:, :k]
+    return np.einsum("bi,bi->b", e, np.linalg.solve(P[:, :k, :k], e[..., None])[..., 0])

@@ -1,0 +1,265 @@
+r"""Batched maximum-likelihood emitter estimation (Levenberg-Marquardt / Fisher scoring).
+
+Two likelihoods of the per-step bearing statistics (see :mod:`.measurement`):
+
+``model="bearing"``: mean bearings :math:`\bar\phi_i \sim \mathcal N(\phi_i(x),
+\sigma^2(\hat r_i)/N)` with the variance evaluated at the current estimate and held fixed
+during each step (iteratively re-weighted least squares). The fixed point solves
+:math:`\sum_i w_i(\hat x)\,\mathrm{wrap}(\bar\phi_i - \phi_i(\hat x))\nabla\phi_i = 0`; its
+asymptotic covariance is the CRLB *without* the variance term,
+``fisher.crlb(..., samples=N, variance_term=False)``.
+
+``model="full"``: the exact likelihood of the sufficient statistics, mean and scatter
+:math:`S_i \sim \sigma_i^2\chi^2_{N-1}`, with :math:`\sigma_i^2 = \sigma^2(r_i(x))`:
+
+.. math::
+    -\log L(x) = \sum_i \frac{N(\bar\phi_i - \phi_i)^2 + S_i}{2\sigma_i^2}
+                + \frac N2 \log\sigma_i^2 + \text{const},
+
+which equals the likelihood of all :math:`N` raw samples. Its Fisher information is exact,
+not only asymptotic: the mean contributes :math:`N g_i u_iu_i^T + \tfrac12
+(\sigma_i^{2\prime}/\sigma_i^2)^2 v_iv_i^T` (its own variance :math:`\sigma_i^2/N` depends
+on range too) and the scatter :math:`\tfrac{N-1}{2}(\sigma_i^{2\prime}/\sigma_i^2)^2
+v_iv_i^T` (Gamma shape :math:`(N-1)/2`), together :math:`N g_i u_iu_i^T + N h_i v_iv_i^T`
+with :math:`h_i = \tfrac12(\sigma_i^{2\prime}/\sigma_i^2)^2`, i.e. exactly
+``fisher.fim(..., samples=N, variance_term=True)``. (Dropping the mean's own
+:math:`\log\sigma^2` term would leave :math:`(N-1)h_i`, a relative loss of :math:`1/N` of
+the variance information.) ML on this model reaches ``fisher.crlb(..., samples=N,
+variance_term=True)`` asymptotically.
+
+Both solvers iterate :math:`x \leftarrow x + (F + \lambda\,\mathrm{diag} F)^{-1} g` with
+:math:`F` the Fisher information at :math:`x` and :math:`g` the (negative) gradient; a step
+is accepted only if it lowers the objective (else :math:`\lambda` grows tenfold), so a poor
+start cannot diverge. Convergence: Newton decrement :math:`\sqrt{g^TF^{-1}g}` (the undamped
+step in standard deviations) below ``tol``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..core._validate import positive_int, positive_scalar
+from ._common import (
+    CONVERGED,
+    DEGENERATE,
+    MAX_ITER,
+    check_inputs,
+    check_noise,
+    check_per_bearing,
+    check_point,
+    check_samples,
+    covariance,
+    message,
+    offsets,
+    residuals,
+    solve_sym,
+    sym,
+)
+from .base import EstimateResult
+from .pseudolinear import bc_ple
+
+MODELS = ("bearing", "full")
+
+_LAMBDA0, _LAMBDA_MIN, _LAMBDA_MAX = 1e-3, 1e-12, 1e16
+#: steps shorter than this (in standard deviations) are accepted without a cost decrease
+#: (the objective cannot resolve them in floating point; Gauss-Newton is exact there)
+_TINY_STEP = 1e-4
+
+
+class _Problem:
+    """Objective, gradient and Fisher information of one model on flattened inputs."""
+
+    def __init__(self, s, z, noise, n, model, scatter):
+        self.s, self.noise, self.n, self.model = s, noise, n, model
+        self.cz, self.sz = np.cos(z), np.sin(z)
+        self.scatter = scatter
+
+    def _geometry(self, x):
+        dx, dy, r2, _ = offsets(x, self.s)
+        return dx, dy, r2, np.sqrt(r2), residuals(self.cz, self.sz, dx, dy)
+
+    def linearize(self, x):
+        """Cost ``(B,)``, descent right-hand side ``g (B, 2)``, information ``(a, b, c)`` and
+        the weights that the bearing model holds fixed during the step."""
+        dx, dy, r2, r, e = self._geometry(x)
+        var = self.noise.variance(r)  # per sample
+        n = self.n
+        w = n / var  # inverse variance of the mean bearing
+        jx, jy = -dy / r2, dx / r2  # gradient of phi
+        a = (w * jx * jx).sum(-1)
+        b = (w * jx * jy).sum(-1)
+        c = (w * jy * jy).sum(-1)
+        gx = (w * e * jx).sum(-1)
+        gy = (w * e * jy).sum(-1)
+        if self.model == "bearing":
+            return (w * e * e).sum(-1), (gx, gy), (a, b, c), w
+        rho = self.noise.dvariance_dr(r) / var  # d log sigma^2 / dr
+        q = n * e * e + self.scatter
+        cost = (0.5 * q / var + 0.5 * n * np.log(var)).sum(-1)
+        coef = 0.5 * n * rho * (1.0 - q / (n * var)) / r  # times (dx, dy) = r v
+        gx = gx - (coef * dx).sum(-1)
+        gy = gy - (coef * dy).sum(-1)
+        hv = 0.5 * n * rho * rho / r2
+        a = a + (hv * dx * dx).sum(-1)
+        b = b + (hv * dx * dy).sum(-1)
+        c = c + (hv * dy * dy).sum(-1)
+        return cost, (gx, gy), (a, b, c), w
+
+    def cost(self, x, w):
+        _, _, _, r, e = self._geometry(x)
+        if self.model == "bearing":
+            return (w * e * e).sum(-1)
+        var = self.noise.variance(r)
+        q = self.n * e * e + self.scatter
+        return (0.5 * q / var + 0.5 * self.n * np.log(var)).sum(-1)
+
+    def information(self, x):
+        return self.linearize(x)[2]
+
+
+def ml(
+    sensors,
+    bearings,
+    *,
+    noise,
+    samples=1,
+    x0=None,
+    model="bearing",
+    scatter=None,
+    max_iter=100,
+    tol=1e-6,
+) -> EstimateResult:
+    r"""Maximum-likelihood emitter position from (mean) bearings, batched.
+
+    Parameters
+    ----------
+    sensors : array_like, shape (..., M, 2)
+        Sensor positions [m]; the sensors of many steps may be stacked along ``M``.
+    bearings : array_like, shape (..., M)
+        Mean bearings [rad] of ``samples`` samples each.
+    noise : NoiseModel
+        Per-sample variance :math:`\sigma^2(r)`.
+    samples : int
+        ``N``, samples averaged into each bearing.
+    x0 : array_like, shape (..., 2), optional
+        Start; default the bias-compensated PLE (:func:`~.bc_ple`).
+    model : {"bearing", "full"}
+        Likelihood (module docstring). ``"full"`` needs ``scatter``.
+    scatter : array_like, shape (..., M), optional
+        Sum of squared deviations of each bearing's samples [rad^2] (``model="full"``;
+        ignored by ``"bearing"``).
+    max_iter : int
+        Iteration limit (each iteration evaluates one damped step).
+    tol : float
+        Convergence threshold on the Newton decrement (standard deviations).
+
+    Returns
+    -------
+    EstimateResult
+        ``cov`` is the inverse Fisher information of the chosen model at ``x`` (``inf``
+        where singular). ``status``: 0 converged, 1 iteration limit, 2 singular
+        information (collinear geometry, one sensor) — ``x`` is then the last finite
+        iterate, never NaN.
+    """
+    noise = check_noise(noise)
+    n = check_samples(samples)
+    if model not in MODELS:
+        raise ValueError(f"`model` must be one of {MODELS}, got {model!r}")
+    max_iter = positive_int("max_iter", max_iter)
+    tol = positive_scalar("tol", tol)
+    batch, s, z = check_inputs(sensors, bearings)
+    sc = None
+    if model == "full":
+        if scatter is None:
+            raise ValueError('`scatter` is required with model="full"')
+        sc = check_per_bearing("scatter", scatter, batch, s.shape[1])
+    prob = _Problem(s, z, noise, n, model, sc)
+    if x0 is None:
+        x = bc_ple(s, z, noise=noise, samples=n).x.reshape(-1, 2)
+        if model == "full":
+            x = _better_start(prob, x)
+    else:
+        x = check_point("x0", x0, batch)
+    x, status, n_iter = _solve(prob, x, max_iter, tol)
+    a, b, c = prob.information(x)
+    J = sym(a, b, c)
+    cov = covariance(J)
+    return EstimateResult(
+        x=x.reshape(*batch, 2),
+        cov=cov.reshape(*batch, 2, 2),
+        success=(status == CONVERGED).reshape(batch),
+        status=status.reshape(batch),
+        message=message(status),
+        n_iter=n_iter.reshape(batch),
+    )
+
+
+def _variance_ranges(noise, var):
+    """Invert ``noise.variance`` (assumed non-decreasing in range) on a log grid.
+
+    Returns the ranges ``(B, M)`` at which the per-sample variance equals ``var``, or None
+    when the model's variance does not depend on range.
+    """
+    rg = np.geomspace(1e-2, 1e8, 401)
+    vg = np.maximum.accumulate(np.asarray(noise.variance(rg), dtype=np.float64))
+    keep = np.r_[np.diff(vg) > 0, True]  # last point of every flat run
+    if np.count_nonzero(keep) < 2:
+        return None
+    return np.interp(var, vg[keep], rg[keep])
+
+
+def _better_start(prob: _Problem, x):
+    r"""For ``model="full"``: also try the moment start
+    :math:`\operatorname{mean}_i [s_i + \hat r_i(\cos\bar\phi_i, \sin\bar\phi_i)]`, with
+    :math:`\hat r_i` the range at which :math:`\sigma^2(r) = S_i/(N-1)`, and keep, per batch
+    element, whichever start has the lower objective. This is what lets ``"full"`` find the
+    range from the variance when the bearings alone barely fix it (nearly parallel lines)."""
+    if prob.n < 2:
+        return x
+    r = _variance_ranges(prob.noise, prob.scatter / (prob.n - 1))
+    if r is None:
+        return x
+    xm = (prob.s + r[..., None] * np.stack([prob.cz, prob.sz], axis=-1)).mean(axis=1)
+    use = prob.cost(xm, None) < prob.cost(x, None)
+    return np.where(use[:, None], xm, x)
+
+
+def _solve(prob: _Problem, x, max_iter: int, tol: float):
+    B = x.shape[0]
+    x = x.copy()
+    start = x.copy()
+    lam = np.full(B, _LAMBDA0)
+    status = np.full(B, MAX_ITER)
+    n_iter = np.zeros(B, dtype=int)
+    active = np.ones(B, dtype=bool)
+    for _ in range(max_iter + 1):
+        cost, (gx, gy), (a, b, c), w = prob.linearize(x)
+        ux, uy, sing = solve_sym(a, b, c, gx, gy)
+        dec2 = gx * ux + gy * uy
+        deg = active & sing
+        status[deg] = DEGENERATE
+        done = active & ~sing & (dec2 < tol * tol)
+        status[done] = CONVERGED
+        active &= ~(deg | done)
+        if not active.any() or np.all(n_iter[active] >= max_iter):
+            break
+        # damped step (Marquardt scaling); singular rows are inactive, their step is unused
+        da, dc = a * (1.0 + lam), c * (1.0 + lam)
+        sx, sy, _ = solve_sym(da, b, dc, gx, gy)
+        xt = x + np.stack([sx, sy], axis=-1)
+        ct = prob.cost(xt, w)
+        tiny = dec2 < _TINY_STEP * _TINY_STEP
+        accept = active & np.isfinite(ct) & ((ct < cost) | tiny)
+        x[accept] = xt[accept]
+        lam = np.where(
+            accept, np.maximum(lam * 0.1, _LAMBDA_MIN), np.minimum(lam * 10, _LAMBDA_MAX)
+        )
+        n_iter[active] += 1
+    bad = ~np.isfinite(x).all(axis=-1)
+    if np.any(bad):  # defensive: never hand out NaN
+        x[bad] = start[bad]
+        status[bad] = DEGENERATE
+    return x, status, n_iter
+
+
+__all__ = ["MODELS", "ml"]

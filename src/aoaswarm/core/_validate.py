@@ -29,6 +29,8 @@ def as_float_array(name: str, value, *, last_dims: tuple[int, ...] = ()) -> np.n
 
 def positive_scalar(name: str, value, *, allow_zero: bool = False) -> float:
     """Validate a finite positive (or non-negative) scalar."""
+    if isinstance(value, bool | np.bool_):
+        raise ValueError(f"`{name}` must be a number, got {value!r}")
     try:
         x = float(value)
     except (TypeError, ValueError) as exc:
@@ -40,13 +42,15 @@ def positive_scalar(name: str, value, *, allow_zero: bool = False) -> float:
 
 
 def positive_int(name: str, value) -> int:
-    """Validate an integer >= 1."""
-    if isinstance(value, bool) or not isinstance(value, int | np.integer):
+    """Validate an integer >= 1 (integral floats such as ``3.0`` are accepted)."""
+    if isinstance(value, bool | np.bool_ | str | bytes):
+        raise ValueError(f"`{name}` must be a positive integer, got {value!r}")
+    if not isinstance(value, int | np.integer):
         try:
             if float(value) != int(value):
                 raise ValueError
             value = int(value)
-        except (TypeError, ValueError) as exc:
+        except (TypeError, ValueError, OverflowError) as exc:
             raise ValueError(f"`{name}` must be a positive integer, got {value!r}") from exc
     if value < 1:
         raise ValueError(f"`{name}` must be a positive integer, got {value!r}")

@@ -14,6 +14,8 @@ def wrap_pi(angle):
     r"""Wrap angles to :math:`(-\pi, \pi]`."""
     a = np.asarray(angle, dtype=np.float64)
     w = np.pi - np.mod(np.pi - a, TWO_PI)
+    # np.mod can return exactly 2*pi for tiny negative arguments, giving -pi
+    w = np.where(w <= -np.pi, w + TWO_PI, w)
     return w if w.ndim else float(w)
 
 
@@ -42,7 +44,10 @@ def subtended_angle(a, b):
 
 
 def dual_encode(angle) -> np.ndarray:
-    r"""Paper encoding: the angle in both ranges, ``(..., 2)`` = (:math:`(-\pi,\pi]`, :math:`[0,2\pi)`)."""
+    r"""Paper encoding: the angle in both ranges, ``(..., 2)``.
+
+    Entries: the angle wrapped to :math:`(-\pi,\pi]` and to :math:`[0,2\pi)`.
+    """
     a = np.asarray(angle, dtype=np.float64)
     return np.stack([np.asarray(wrap_pi(a)), np.asarray(wrap_2pi(a))], axis=-1)
 

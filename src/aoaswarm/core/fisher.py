@@ -19,6 +19,12 @@ and ``samples`` independent samples multiply :math:`J`. With :math:`c_i = g_i + 
 
 Shapes: sensors ``(..., M, 2)``, emitter ``(..., 2)``, FIMs ``(..., 2, 2)``; every function
 broadcasts over leading batch dimensions. Singular information gives ``inf`` (never NaN).
+
+Hot paths: :func:`information_sums` and :func:`coefficients` take ``check=False`` for inputs
+the caller has validated; :func:`trace_crlb_chunked` evaluates huge batches in cache-sized
+chunks. The sums are formed from the offsets without trigonometry:
+:math:`d_i \cos 2\phi_i = w_i (\Delta x_i^2 - \Delta y_i^2)` and :math:`d_i \sin 2\phi_i =
+2 w_i \Delta x_i \Delta y_i` with :math:`w_i = d_i / r_i^2`.
 """
 
 from __future__ import annotations
@@ -33,6 +39,9 @@ SINGULAR_RTOL = 1e-12
 
 CRITERIA = ("trace", "det", "max_eig")
 
+#: default chunk (configurations) of :func:`trace_crlb_chunked`; ~0.3 MB per temporary at M = 8
+DEFAULT_CHUNK = 4096
+
 
 def _check_noise(noise) -> NoiseModel:
     if not isinstance(noise, NoiseModel):
@@ -40,35 +49,87 @@ def _check_noise(noise) -> NoiseModel:
     return noise
 
 
+def _check_criterion(criterion) -> str:
+    if criterion not in CRITERIA:
+        raise ValueError(f"`criterion` must be one of {CRITERIA}, got {criterion!r}")
+    return criterion
+
+
+def _validated(sensors, emitter):
+    """Validated float arrays ``(..., M, 2)`` and ``(..., 2)`` with broadcastable batches."""
+    s = as_float_array("sensors", sensors, last_dims=(-1, 2))
+    t = as_float_array("emitter", emitter, last_dims=(2,))
+    if s.shape[-2] < 1:
+        raise ValueError(f"`sensors` must hold at least one sensor, got shape {s.shape}")
+    try:
+        np.broadcast_shapes(s.shape[:-2], t.shape[:-1])
+    except ValueError as exc:
+        raise ValueError(
+            f"batch shapes of `sensors` {s.shape[:-2]} and `emitter` {t.shape[:-1]} "
+            "do not broadcast"
+        ) from exc
+    return s, t
+
+
+def _raise_on_emitter(r2, *, offset: int = 0, batch: tuple[int, ...] | None = None) -> None:
+    """Raise the ValueError for the first zero in ``r2`` (index names sensor and batch)."""
+    idx = [int(i) for i in np.argwhere(r2 == 0.0)[0]]
+    sensor, lead = idx[-1], idx[:-1]
+    if batch is not None:  # r2 is a chunk (n, M) of the flattened batch
+        lead = [int(i) for i in np.unravel_index(offset + lead[0], batch)] if batch else []
+    where = f" (batch index {tuple(lead)})" if lead else ""
+    raise ValueError(
+        f"`sensors` index {sensor}{where} lies exactly on the emitter (range 0); "
+        "the bearing is undefined"
+    )
+
+
 def _offsets(sensors, emitter, *, check: bool = True):
-    """Emitter-minus-sensor offsets ``(..., M, 2)`` and squared ranges ``(..., M)``."""
+    """Offsets ``dx, dy`` (emitter minus sensor) and squared ranges ``r2``, each ``(..., M)``."""
     if check:
-        s = as_float_array("sensors", sensors, last_dims=(-1, 2))
-        t = as_float_array("emitter", emitter, last_dims=(2,))
-        if s.shape[-2] < 1:
-            raise ValueError("`sensors` must hold at least one sensor, got shape " f"{s.shape}")
-        try:
-            np.broadcast_shapes(s.shape[:-2], t.shape[:-1])
-        except ValueError as exc:
-            raise ValueError(
-                f"batch shapes of `sensors` {s.shape[:-2]} and `emitter` {t.shape[:-1]} "
-                "do not broadcast"
-            ) from exc
+        s, t = _validated(sensors, emitter)
     else:
         s, t = np.asarray(sensors, dtype=np.float64), np.asarray(emitter, dtype=np.float64)
-    d = t[..., None, :] - s
-    r2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
-    if check and np.any(r2 == 0.0):
-        idx = np.argwhere(r2 == 0.0)[0]
-        raise ValueError(
-            f"`sensors` index {int(idx[-1])} lies exactly on the emitter (range 0); "
-            "the bearing is undefined"
-        )
-    return d, r2
+    dx = t[..., None, 0] - s[..., 0]
+    dy = t[..., None, 1] - s[..., 1]
+    r2 = dx * dx + dy * dy
+    if check and not r2.all():
+        _raise_on_emitter(r2)
+    return dx, dy, r2
+
+
+def _sums(dx, dy, r2, noise, variance_term):
+    r"""Per-sample :math:`(C, X, Y)` from offsets; no validation (the hot kernel).
+
+    Reductions use ``einsum`` (never BLAS), so a configuration gives bit-identical sums
+    whatever batch it is evaluated in (serial and parallel runs agree exactly).
+    """
+    g, h = noise.information_terms(r2, variance_term=variance_term)
+    if h is None:
+        c, d = g, -g
+    else:
+        c, d = g + h, h - g
+    w = d / r2
+    C = np.einsum("...i->...", c)
+    X = np.einsum("...i,...i->...", w, dx * dx - dy * dy)
+    Y = 2.0 * np.einsum("...i,...i->...", w, dx * dy)
+    return C, X, Y
 
 
 def coefficients(sensors, emitter, noise, *, samples=1, variance_term=True, check=True):
     r"""Per-receiver information coefficients.
+
+    Parameters
+    ----------
+    sensors : array_like, shape (..., M, 2)
+    emitter : array_like, shape (..., 2)
+    noise : NoiseModel
+    samples : int
+        Bearing samples per receiver; every coefficient is multiplied by it.
+    variance_term : bool
+        Include :math:`h_i` (otherwise it is 0).
+    check : bool
+        Validate the inputs (pass ``False`` only for inputs already validated).
 
     Returns
     -------
@@ -81,21 +142,35 @@ def coefficients(sensors, emitter, noise, *, samples=1, variance_term=True, chec
     """
     _check_noise(noise)
     n = positive_int("samples", samples) if check else samples
-    d, r2 = _offsets(sensors, emitter, check=check)
-    r = np.sqrt(r2)
-    g = n / (noise.variance(r) * r2)
-    h = n * noise.range_information(r) if variance_term else np.zeros_like(g)
-    cos2 = (d[..., 0] * d[..., 0] - d[..., 1] * d[..., 1]) / r2
-    sin2 = 2.0 * d[..., 0] * d[..., 1] / r2
+    dx, dy, r2 = _offsets(sensors, emitter, check=check)
+    g, h = noise.information_terms(r2, variance_term=variance_term)
+    g = n * g
+    h = np.zeros_like(g) if h is None else n * h
+    cos2 = (dx * dx - dy * dy) / r2
+    sin2 = 2.0 * dx * dy / r2
     return g, h, g + h, h - g, cos2, sin2
 
 
 def information_sums(sensors, emitter, noise, *, samples=1, variance_term=True, check=True):
-    r"""The sums :math:`(C, X, Y)` that determine :math:`J` (each of shape ``(...)``)."""
-    _, _, c, dd, cos2, sin2 = coefficients(
-        sensors, emitter, noise, samples=samples, variance_term=variance_term, check=check
-    )
-    return c.sum(axis=-1), (dd * cos2).sum(axis=-1), (dd * sin2).sum(axis=-1)
+    r"""The sums :math:`(C, X, Y)` that determine :math:`J`, each of shape ``(...)``.
+
+    :math:`C = N\sum_i c_i`, :math:`X = N\sum_i d_i \cos 2\phi_i`,
+    :math:`Y = N\sum_i d_i \sin 2\phi_i` for ``samples`` :math:`= N`. With ``check=False``
+    nothing is validated, and a sensor on the emitter gives non-finite sums silently (the
+    criteria then report ``inf``).
+    """
+    if check:
+        _check_noise(noise)
+        samples = positive_int("samples", samples)
+        dx, dy, r2 = _offsets(sensors, emitter, check=True)
+        C, X, Y = _sums(dx, dy, r2, noise, variance_term)
+    else:
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            dx, dy, r2 = _offsets(sensors, emitter, check=False)
+            C, X, Y = _sums(dx, dy, r2, noise, variance_term)
+    if samples != 1:
+        C, X, Y = samples * C, samples * X, samples * Y
+    return C, X, Y
 
 
 def fim_from_sums(C, X, Y) -> np.ndarray:
@@ -123,6 +198,12 @@ def fim(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarray
         Independent bearing samples per receiver (``N``); J scales linearly.
     variance_term : bool
         Include the information of the range-dependent variance (the paper's model).
+
+    Raises
+    ------
+    ValueError
+        Non-finite or mis-shaped input (naming the argument), ``samples < 1``, or a sensor
+        exactly on the emitter (naming the sensor index).
     """
     return fim_from_sums(
         *information_sums(sensors, emitter, noise, samples=samples, variance_term=variance_term)
@@ -131,12 +212,13 @@ def fim(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarray
 
 def _sym2(J):
     J = np.asarray(J, dtype=np.float64)
-    if J.shape[-2:] != (2, 2):
+    if J.ndim < 2 or J.shape[-2:] != (2, 2):
         raise ValueError(f"`J` must have shape (..., 2, 2), got {J.shape}")
     return J[..., 0, 0], J[..., 0, 1], J[..., 1, 1]
 
 
 def _singular(det, tr):
+    # also true for NaN (never let NaN through as a finite criterion)
     return ~(det > SINGULAR_RTOL * 0.25 * tr * tr)
 
 
@@ -151,8 +233,9 @@ def criterion_of(J, criterion: str = "trace") -> np.ndarray:
 
     ``"trace"``: :math:`\operatorname{tr} J^{-1}` (A-optimality); ``"det"``:
     :math:`\det J^{-1}` (D); ``"max_eig"``: :math:`\lambda_{\max}(J^{-1})` (E). Singular J
-    gives ``inf``.
+    (:math:`\det J \le 10^{-12} (\operatorname{tr} J)^2 / 4`) gives ``inf``.
     """
+    _check_criterion(criterion)
     a, b, c = _sym2(J)
     tr = a + c
     det = a * c - b * b
@@ -162,31 +245,37 @@ def criterion_of(J, criterion: str = "trace") -> np.ndarray:
         out = tr / safe
     elif criterion == "det":
         out = 1.0 / safe
-    elif criterion == "max_eig":
+    else:
         # 1 / lambda_min(J) = lambda_max(J) / det J
         half = 0.5 * (a - c)
         lam_max = 0.5 * tr + np.sqrt(half * half + b * b)
-        out = lam_max / safe
-    else:
-        raise ValueError(f"`criterion` must be one of {CRITERIA}, got {criterion!r}")
+        out = np.where(sing, 1.0, lam_max) / safe
     return np.where(sing, np.inf, out)
 
 
 def criterion_from_sums(C, X, Y, criterion: str = "trace") -> np.ndarray:
-    """Criterion of :math:`J^{-1}` directly from the sums (no matrix is formed)."""
+    r"""Criterion of :math:`J^{-1}` directly from the sums (no matrix is formed).
+
+    ``"trace"``: :math:`4C/(C^2-X^2-Y^2)` (eq. 15); ``"det"``: :math:`4/(C^2-X^2-Y^2)`;
+    ``"max_eig"``: :math:`2/(C - \sqrt{X^2+Y^2})`, computed as
+    :math:`2(C+\sqrt{X^2+Y^2})/(C^2-X^2-Y^2)`. Singular (:math:`C^2 - X^2 - Y^2 \le
+    10^{-12} C^2`) or non-finite sums give ``inf``.
+    """
+    _check_criterion(criterion)
     C = np.asarray(C, dtype=np.float64)
-    R2 = np.asarray(X, dtype=np.float64) ** 2 + np.asarray(Y, dtype=np.float64) ** 2
+    X = np.asarray(X, dtype=np.float64)
+    Y = np.asarray(Y, dtype=np.float64)
+    R2 = X * X + Y * Y
     det4 = C * C - R2  # 4 det J
-    sing = ~(det4 > SINGULAR_RTOL * C * C)
+    with np.errstate(invalid="ignore"):
+        sing = ~(det4 > SINGULAR_RTOL * C * C)
     safe = np.where(sing, 1.0, det4)
     if criterion == "trace":
         out = 4.0 * C / safe
     elif criterion == "det":
         out = 4.0 / safe
-    elif criterion == "max_eig":
-        out = 2.0 * (C + np.sqrt(R2)) / safe
     else:
-        raise ValueError(f"`criterion` must be one of {CRITERIA}, got {criterion!r}")
+        out = 2.0 * (C + np.sqrt(np.where(sing, 0.0, R2))) / safe
     return np.where(sing, np.inf, out)
 
 
@@ -217,16 +306,22 @@ def _criterion(sensors, emitter, noise, samples, variance_term, criterion):
 
 
 def trace_crlb(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarray:
-    r""":math:`\operatorname{tr} J^{-1} = 4C/(C^2 - X^2 - Y^2)` (paper eq. 15), shape ``(...)``."""
+    r""":math:`\operatorname{tr} J^{-1} = 4C/(C^2 - X^2 - Y^2)` (paper eq. 15), shape ``(...)``.
+
+    ``inf`` where J is singular (collinear geometry, one receiver without the variance term).
+    """
     return _criterion(sensors, emitter, noise, samples, variance_term, "trace")
 
 
 def det_fim(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarray:
-    r""":math:`\det J = (C^2 - X^2 - Y^2)/4` (the paper's eq. 13 divided by 4), shape ``(...)``."""
+    r""":math:`\det J = (C^2 - X^2 - Y^2)/4` (the paper's eq. 13 divided by 4), shape ``(...)``.
+
+    Round-off below zero (singular geometry) is returned as 0.
+    """
     C, X, Y = information_sums(
         sensors, emitter, noise, samples=samples, variance_term=variance_term
     )
-    return 0.25 * (C * C - X * X - Y * Y)
+    return np.maximum(0.25 * (C * C - X * X - Y * Y), 0.0)
 
 
 def max_eig_crlb(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarray:
@@ -241,36 +336,89 @@ def accumulate(fims, *, prior=None, axis: int = -3) -> np.ndarray:
     ----------
     fims : array_like, shape (..., K, 2, 2)
         Per-step information; the step axis is ``axis`` (default the one before the matrix).
-    prior : array_like, shape (2, 2) or broadcastable to (..., 2, 2), optional
-        Prior information matrix (inverse prior covariance).
+    prior : array_like, shape (2, 2) or (..., 2, 2) without the step axis, optional
+        Prior information matrix (inverse prior covariance), added to every step.
+
+    Returns
+    -------
+    ndarray, shape (..., K, 2, 2)
+        The running sums; the last entry along ``axis`` is the whole trajectory's information.
     """
-    F = np.asarray(fims, dtype=np.float64)
-    if F.shape[-2:] != (2, 2) or F.ndim < 3:
+    F = as_float_array("fims", fims, last_dims=(2, 2))
+    if F.ndim < 3:
         raise ValueError(f"`fims` must have shape (..., K, 2, 2), got {F.shape}")
-    acc = np.cumsum(F, axis=axis)
+    ax = axis - F.ndim if axis >= 0 else axis
+    if not (-F.ndim <= ax <= -3):
+        raise ValueError(f"`axis` must name a batch axis before the 2x2 matrix, got {axis}")
+    acc = np.cumsum(F, axis=ax)
     if prior is not None:
         P = as_float_array("prior", prior, last_dims=(2, 2))
-        acc = acc + np.expand_dims(P, axis=axis) if P.ndim > 2 else acc + P
+        if P.ndim > 2:
+            P = np.expand_dims(P, axis=ax)
+        try:
+            acc = acc + P
+        except ValueError as exc:
+            raise ValueError(
+                f"`prior` of shape {np.shape(prior)} does not broadcast with `fims` {F.shape}"
+            ) from exc
     return acc
 
 
-def trace_crlb_chunked(sensors, emitter, noise, *, samples=1, variance_term=True, chunk=8192):
-    """:func:`trace_crlb` evaluated in cache-sized chunks over the flattened batch.
+def trace_crlb_chunked(
+    sensors,
+    emitter,
+    noise,
+    *,
+    samples=1,
+    variance_term=True,
+    chunk=DEFAULT_CHUNK,
+    criterion="trace",
+    check=True,
+):
+    """:func:`trace_crlb` (or another ``criterion``) in cache-sized chunks over the batch.
 
-    Same result as :func:`trace_crlb`; used for very large batches (benchmarks, maps).
+    Same result as :func:`trace_crlb`; used for very large batches (benchmarks, maps). The
+    inputs are validated once (``check=True``), then each chunk of ``chunk`` configurations
+    runs the unvalidated kernel, whose temporaries stay in cache.
+
+    Parameters
+    ----------
+    sensors : array_like, shape (..., M, 2)
+    emitter : array_like, shape (..., 2)
+    chunk : int
+        Configurations per chunk.
+    criterion : {"trace", "det", "max_eig"}
+
+    Returns
+    -------
+    ndarray, shape (...)
     """
-    s = as_float_array("sensors", sensors, last_dims=(-1, 2))
-    t = as_float_array("emitter", emitter, last_dims=(2,))
+    _check_noise(noise)
+    _check_criterion(criterion)
+    n_samples = positive_int("samples", samples)
+    chunk = positive_int("chunk", chunk)
+    if check:
+        s, t = _validated(sensors, emitter)
+    else:
+        s, t = np.asarray(sensors, dtype=np.float64), np.asarray(emitter, dtype=np.float64)
     batch = np.broadcast_shapes(s.shape[:-2], t.shape[:-1])
-    s = np.broadcast_to(s, (*batch, *s.shape[-2:])).reshape(-1, *s.shape[-2:])
+    m = s.shape[-2]
+    s = np.broadcast_to(s, (*batch, m, 2)).reshape(-1, m, 2)
     t = np.broadcast_to(t, (*batch, 2)).reshape(-1, 2)
     out = np.empty(s.shape[0])
     for i in range(0, s.shape[0], chunk):
         sl = slice(i, i + chunk)
-        _offsets(s[sl], t[sl], check=True)
-        out[sl] = criterion_from_sums(
-            *information_sums(
-                s[sl], t[sl], noise, samples=samples, variance_term=variance_term, check=False
-            )
-        )
+        dx = t[sl, None, 0] - s[sl, :, 0]
+        dy = t[sl, None, 1] - s[sl, :, 1]
+        r2 = dx * dx + dy * dy
+        if check:
+            if not r2.all():
+                _raise_on_emitter(r2, offset=i, batch=batch)
+            C, X, Y = _sums(dx, dy, r2, noise, variance_term)
+        else:
+            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+                C, X, Y = _sums(dx, dy, r2, noise, variance_term)
+        if n_samples != 1:
+            C, X, Y = n_samples * C, n_samples * X, n_samples * Y
+        out[sl] = criterion_from_sums(C, X, Y, criterion)
     return out.reshape(batch)

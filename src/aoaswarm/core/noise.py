@@ -33,9 +33,27 @@ class NoiseModel:
         return np.sqrt(self.variance(r))
 
     def range_information(self, r):
-        r"""Information per sample on the range from the variance, :math:`(\sigma^{2\prime}/\sigma^2)^2/2`."""
+        r"""Range information per sample, :math:`(\partial_r\sigma^2/\sigma^2)^2/2`."""
         ratio = self.dvariance_dr(r) / self.variance(r)
         return 0.5 * ratio * ratio
+
+    def information_terms(self, r2, *, variance_term=True):
+        r"""Per-sample FIM coefficients :math:`(g, h)` as functions of the squared range.
+
+        :math:`g = 1/(\sigma^2(r) r^2)` (bearing information) and :math:`h` =
+        :meth:`range_information`; ``h`` is ``None`` when ``variance_term`` is false (and, in
+        subclasses, wherever :math:`h \equiv 0`). This is the hot
+        path of :mod:`aoaswarm.core.fisher`; subclasses may override it with a closed form.
+
+        Parameters
+        ----------
+        r2 : ndarray, shape (...)
+            Squared ranges [m^2], positive.
+        """
+        r2 = np.asarray(r2, dtype=np.float64)
+        r = np.sqrt(r2)
+        g = 1.0 / (self.variance(r) * r2)
+        return g, (self.range_information(r) if variance_term else None)
 
 
 @dataclass(frozen=True)
@@ -84,10 +102,28 @@ class RangeDependentNoise(NoiseModel):
         return np.where(r > self.r0, 2.0 * self.beta * r, 0.0)
 
     def range_information(self, r):
-        """``2 / r**2`` beyond ``r0``, else 0 (closed form, no division)."""
+        """``2 / r**2`` beyond ``r0``, else 0 (closed form)."""
         r = np.asarray(r, dtype=np.float64)
         with np.errstate(divide="ignore"):
             return np.where(r > self.r0, 2.0 / (r * r), 0.0)
+
+    def information_terms(self, r2, *, variance_term=True):
+        r"""Closed form of :meth:`NoiseModel.information_terms` from :math:`r^2` (no sqrt).
+
+        Beyond :math:`r_0`: :math:`g = 1/(\beta r^4)`, :math:`h = 2/r^2`; within:
+        :math:`g = \mathrm{SNR}_0/(a r^2)`, :math:`h = 0`. The branch test is
+        :math:`r^2 > r_0^2`.
+        """
+        r2 = np.asarray(r2, dtype=np.float64)
+        u = 1.0 / r2
+        far = r2 > self.r0 * self.r0
+        # every branch evaluates the same expressions, so results do not depend on the batch
+        if far.all():
+            return u * (u * (1.0 / self.beta)), (2.0 * u if variance_term else None)
+        if not far.any():
+            return u * (1.0 / self.floor), None
+        g = u * np.where(far, u * (1.0 / self.beta), 1.0 / self.floor)
+        return g, (np.where(far, 2.0 * u, 0.0) if variance_term else None)
 
 
 @dataclass(frozen=True)
@@ -109,3 +145,7 @@ class ConstantNoise(NoiseModel):
 
     def range_information(self, r):
         return self.dvariance_dr(r)
+
+    def information_terms(self, r2, *, variance_term=True):
+        r""":math:`g = 1/(\sigma^2 r^2)`; ``h`` is ``None`` (a constant variance carries none)."""
+        return 1.0 / (self.sigma**2 * np.asarray(r2, dtype=np.float64)), None

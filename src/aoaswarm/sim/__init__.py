@@ -1,0 +1,39 @@
+"""Closed-loop Monte Carlo simulation of the swarm (DESIGN section 7).
+
+from aoaswarm.sim import preset, run_simulation, load_results
+sc = preset("paper-2uav").with_updates(runs=100, steps=100)
+res = run_simulation(sc, planner="straight", results_path="out/sim.nc")
+res.rmse, res.crlb_bound, res.subtended, res.final_rmse
+"""
+
+from .engine import (
+    MotionState,
+    SimulationInterrupted,
+    motion_step,
+    resolve_planner,
+    run_seed,
+    run_simulation,
+    simulate_runs,
+)
+from .presets import PRESETS, preset
+from .results import SimulationResult, Violations, load_results, merge_results
+from .scenario import Scenario, load_scenario, validate_scenario
+
+__all__ = [
+    "PRESETS",
+    "MotionState",
+    "Scenario",
+    "SimulationInterrupted",
+    "SimulationResult",
+    "Violations",
+    "load_results",
+    "load_scenario",
+    "merge_results",
+    "motion_step",
+    "preset",
+    "resolve_planner",
+    "run_seed",
+    "run_simulation",
+    "simulate_runs",
+    "validate_scenario",
+]

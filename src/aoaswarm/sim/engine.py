@@ -1,0 +1,580 @@
+r"""Closed-loop Monte Carlo engine (DESIGN section 7): measure -> share -> estimate -> plan -> move.
+
+All ``B`` runs advance together along a batch axis. At each time ``t = 0..K``:
+
+1. **measure**: ``N`` bearings per UAV from the true emitter (paper eqs. 1-2), reduced to
+   their mean (as :func:`aoaswarm.estimators.measure` does);
+2. **share**: the comms model (:mod:`aoaswarm.sim.comms`) decides what each UAV receives;
+3. **estimate**: the fusion node's estimator (or each UAV's, ``estimator.distributed``) is
+   started (``t = 0``) or predicted over ``T`` and updated;
+4. **plan** (``t < K``): the planner gets a :class:`~aoaswarm.planners.base.SwarmView` -- never
+   the emitter truth -- and returns the next headings;
+5. **move**: the pure :func:`motion_step`, eq. 38 plus the wind displacement of eq. 44.
+
+Constraints (39)-(43) are recorded for every decision, against the estimate the decision used
+and against the truth. A requested turn beyond ``u_max`` is clipped (and recorded).
+
+**Central decisions.** For a planner with ``centralized = True`` the decision computed from
+the view at ``t`` is applied at ``t + d``, ``d = ceil(decision_delay(context) / T)``
+(``decision_delay`` is asked after every decision, so it may report measured compute time).
+Until then each UAV keeps flying toward its last received command, turning at most
+``u_max`` per step (before the first command: straight on). A command lost by the comms
+model leaves the UAV on its previous command. The transport time of commands is part of
+``decision_delay``; the scenario's comms latency delays the *information* (views, bearings).
+
+**Randomness.** Run ``b`` draws from its own stream ``SeedSequence(seed).spawn(runs)[b]``
+(built directly as ``SeedSequence(seed, spawn_key=(b,))``): at every time one vector of
+standard normals, laid out as ``[bearing samples (M*N) | wind (M) | comms (M*M + M)]``
+(absent parts omitted). Vectors of several consecutive times are drawn in one call, which
+gives the same numbers. Run ``b`` therefore produces identical results whatever the batch or
+chunk it runs in (:func:`simulate_runs` takes explicit run indices, :func:`merge_results`
+joins the parts). A planner that draws from its ``rng`` must set ``per_run_rng = True``; it is
+then called per run with the run's own second stream ``spawn_key=(b, 0)``.
+
+**Start.** At ``t = 0`` the swarm makes one synchronized exchange: every estimator starts from
+all the first bearings and every UAV knows the start configuration (ours).
+"""
+
+from __future__ import annotations
+
+import math
+import signal
+import sys
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..core import fisher
+from ..core.angles import wrap_pi
+from ..dynamics.constraints import pair_violation
+from ..dynamics.kinematics import clip_turn
+from ..dynamics.wind import DrydenWind
+from ..planners.base import Planner, SwarmView
+from .comms import CommsModel, CommsState, Message
+from .estimation import LoopEstimator
+from .results import SimulationResult, Violations, information_of
+from .scenario import Scenario
+
+#: cap on the doubles of one block of pre-drawn normals (B x steps x draws), ~16 MB
+_BLOCK_DOUBLES = 2_000_000
+
+
+class SimulationInterrupted(KeyboardInterrupt):
+    """Ctrl-C during :func:`run_simulation`; ``.result`` holds the finished steps."""
+
+    def __init__(self, result: SimulationResult, path=None):
+        super().__init__("simulation interrupted")
+        self.result = result
+        self.path = path
+
+
+# -- motion (pure) ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class MotionState:
+    """Physical state of ``B`` runs.
+
+    Attributes
+    ----------
+    positions : ndarray, shape (B, M, 2)
+    headings : ndarray, shape (B, M)
+    emitter : ndarray, shape (B, 4)
+        True emitter ``(x, y, vx, vy)`` (velocity 0 for a stationary emitter).
+    gust : ndarray, shape (B, M), or None
+        Last Dryden gust value :math:`\nu(k-1)` (None before the first step or without wind).
+    """
+
+    positions: np.ndarray
+    headings: np.ndarray
+    emitter: np.ndarray
+    gust: np.ndarray | None = None
+
+
+def motion_step(
+    state: MotionState,
+    headings,
+    rng: np.random.Generator | None = None,
+    *,
+    speed: float,
+    dt: float,
+    wind: DrydenWind | None = None,
+    normals=None,
+) -> MotionState:
+    r"""Advance the swarm and the emitter one step (pure: no input is modified).
+
+    .. math::
+        p_i(k+1) = p_i(k) + v_0 T [\cos u_i(k+1), \sin u_i(k+1)]^T + q_i(k), \qquad
+        x_t(k+1) = F x_t(k)
+
+    with the wind displacement :math:`q_i(k)` of eq. 44 from the gust
+    :math:`\nu(k) = a\nu(k-1) + \sqrt{1-a^2} w(k)` (:math:`\nu(0) = w(0)`), zero without wind,
+    and :math:`F` the constant-velocity transition.
+
+    Parameters
+    ----------
+    headings : array_like, shape (B, M)
+        New headings :math:`u(k+1)` [rad] (the caller enforces the turn limit).
+    rng : numpy.random.Generator, optional
+        Source of the gust normals :math:`w(k)` if ``normals`` is not given.
+    normals : array_like, shape (B, M), optional
+        Pre-drawn :math:`w(k)` (the engine's per-run streams).
+    """
+    u = np.asarray(headings, dtype=np.float64)
+    p = state.positions
+    step = speed * dt
+    new = np.empty_like(p)
+    new[..., 0] = p[..., 0] + step * np.cos(u)
+    new[..., 1] = p[..., 1] + step * np.sin(u)
+    gust = None
+    if wind is not None:
+        if normals is None:
+            if rng is None:
+                raise ValueError("`rng` or `normals` is needed for the wind gust")
+            normals = rng.standard_normal(u.shape)
+        w = np.asarray(normals, dtype=np.float64)
+        gust = wind.initial(w) if state.gust is None else wind.step(state.gust, w, dt)
+        new += wind.displacement(gust, dt)
+    e = state.emitter.copy()
+    e[..., :2] += dt * e[..., 2:]
+    return MotionState(positions=new, headings=u.copy(), emitter=e, gust=gust)
+
+
+# -- random streams --------------------------------------------------------------------
+def run_seed(seed: int, run: int) -> np.random.SeedSequence:
+    """The stream of run ``run``: ``SeedSequence(seed).spawn(runs)[run]``."""
+    return np.random.SeedSequence(int(seed), spawn_key=(int(run),))
+
+
+class _Streams:
+    """Per-run generators handing out one vector of standard normals per run and time."""
+
+    def __init__(self, seed: int, runs: np.ndarray, n_draw: int, n_times: int):
+        self.gens = [np.random.Generator(np.random.PCG64(run_seed(seed, b))) for b in runs]
+        self.n = n_draw
+        self.block = max(1, min(n_times, _BLOCK_DOUBLES // max(1, len(runs) * n_draw)))
+        self._buf = np.empty((len(runs), 0, n_draw))
+        self._i = 0
+
+    def next(self) -> np.ndarray:
+        if self._i >= self._buf.shape[1]:
+            self._buf = np.empty((len(self.gens), self.block, self.n))
+            for b, g in enumerate(self.gens):
+                g.standard_normal(out=self._buf[b])
+            self._i = 0
+        self._i += 1
+        return self._buf[:, self._i - 1]
+
+
+def _planner_rngs(seed: int, runs: np.ndarray) -> list[np.random.Generator]:
+    return [
+        np.random.Generator(
+            np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(int(b), 0)))
+        )
+        for b in runs
+    ]
+
+
+# -- planners --------------------------------------------------------------------------
+def resolve_planner(planner, scenario: Scenario, options: dict | None = None):
+    """Planner instance and the scenario recording it (name and options)."""
+    from ..planners.registry import make_planner
+
+    if isinstance(planner, Planner):
+        if options:
+            raise ValueError("`planner_options` apply to a planner given by name, not an instance")
+        return planner, scenario.with_updates({"planner.name": planner.name, "planner.options": {}})
+    if planner is None:
+        name, opts = scenario.planner.name, dict(scenario.planner.options)
+    elif isinstance(planner, str):
+        name = planner
+        opts = dict(scenario.planner.options) if name == scenario.planner.name else {}
+    else:
+        raise ValueError(f"`planner` must be a name or a Planner, got {type(planner).__name__}")
+    opts.update(options or {})
+    inst = make_planner(name, **opts)
+    return inst, scenario.with_updates({"planner.name": name, "planner.options": opts})
+
+
+def _view_slice(view: SwarmView, b: int) -> SwarmView:
+    def sl(a):
+        return None if a is None else a[b : b + 1]
+
+    return SwarmView(
+        positions=sl(view.positions),
+        headings=sl(view.headings),
+        estimate=sl(view.estimate),
+        info=sl(view.info),
+        step=view.step,
+        local_positions=sl(view.local_positions),
+        local_headings=sl(view.local_headings),
+        local_estimates=sl(view.local_estimates),
+    )
+
+
+# -- the loop --------------------------------------------------------------------------
+def simulate_runs(
+    scenario: Scenario,
+    runs: Sequence[int] | np.ndarray,
+    *,
+    planner=None,
+    planner_options: dict | None = None,
+    seed: int | None = None,
+    progress: bool = False,
+) -> SimulationResult:
+    """Simulate the runs with the given global indices (any subset of ``range(scenario.runs)``).
+
+    Results of run ``b`` are identical whatever other runs share the call; join the results of
+    disjoint subsets with :func:`~aoaswarm.sim.results.merge_results`. A KeyboardInterrupt
+    returns the finished steps with ``interrupted=True`` (re-raised if none finished).
+    """
+    run_idx = np.asarray(runs, dtype=np.int64).reshape(-1)
+    if run_idx.size == 0:
+        raise ValueError("`runs` must hold at least one run index")
+    if np.any(run_idx < 0):
+        raise ValueError("`runs` must be non-negative run indices")
+    seed = scenario.seed if seed is None else int(seed)
+    if seed != scenario.seed:
+        scenario = scenario.with_updates(seed=seed)
+    pl, scenario = resolve_planner(planner, scenario, planner_options)
+    return _Loop(scenario, pl, run_idx, seed).run(progress)
+
+
+class _Loop:
+    def __init__(self, sc: Scenario, planner: Planner, runs: np.ndarray, seed: int):
+        self.sc, self.planner, self.runs, self.seed = sc, planner, runs, seed
+        self.B, self.M, self.K = runs.size, sc.n_uavs, sc.steps
+        self.ctx = sc.planning_context()
+        self.noise = self.ctx.noise
+        self.N = sc.noise.samples
+        self.wind = sc.wind_model()
+        cm = sc.comms
+        rng_lim = sc.constraints.c_high if cm.range_limited else np.inf
+        self.comms = CommsModel(cm.latency_steps, cm.loss_prob, rng_lim, cm.leader)
+        self.distributed = sc.estimator.distributed
+        self.n_wind = self.M if self.wind is not None else 0
+        self.n_draw = self.M * self.N + self.n_wind + self.comms.n_draws(self.M)
+
+    # one time step's measurement: mean bearings (B, M)
+    def _measure(self, pos, emitter, z):
+        d = emitter[:, None, :2] - pos
+        r2 = d[..., 0] ** 2 + d[..., 1] ** 2
+        phi = np.arctan2(d[..., 1], d[..., 0])
+        std = np.sqrt(self.noise.variance(np.sqrt(r2)))
+        zbar = z[:, : self.M * self.N].reshape(self.B, self.M, self.N).mean(axis=-1)
+        return np.asarray(wrap_pi(phi + std * zbar))
+
+    def _truth_info(self, pos, emitter):
+        C, X, Y = fisher.information_sums(
+            pos,
+            emitter[:, :2],
+            self.noise,
+            samples=self.N,
+            variance_term=self.sc.noise.variance_term,
+            check=False,
+        )
+        return fisher.fim_from_sums(C, X, Y)
+
+    def run(self, progress: bool) -> SimulationResult:
+        sc, B, M, K = self.sc, self.B, self.M, self.K
+        ctx, pl = self.ctx, self.planner
+        c = ctx.constraints
+        lead = self.comms.leader
+        cv_truth = sc.emitter.motion == "cv"
+        est = LoopEstimator(sc)
+        dim = est.dim
+        n_pair = M * (M - 1) // 2
+        eye = np.eye(M, dtype=bool)
+
+        pos0 = np.broadcast_to(sc.swarm.positions, (B, M, 2)).copy()
+        head0 = np.broadcast_to(sc.swarm.headings, (B, M)).copy()
+        emit0 = np.zeros((B, 4))
+        emit0[:, :2] = sc.emitter.position
+        if cv_truth:
+            emit0[:, 2:] = sc.emitter.velocity
+        state = MotionState(pos0, head0, emit0)
+
+        out_pos = np.empty((B, K + 1, M, 2))
+        out_head = np.empty((B, K + 1, M))
+        out_est = np.empty((B, K + 1, dim))
+        out_cov = np.empty((B, K + 1, 2, 2))
+        out_emit = np.empty((B, K + 1, 2))
+        out_ctr = np.empty((B, K + 1))
+        out_local = np.empty((B, K + 1, M, dim)) if self.distributed else None
+        v_turn = np.zeros((B, K, M))
+        v_range = np.zeros((B, K, M))
+        v_true = np.zeros((B, K, M))
+        v_pair = np.zeros((B, K, n_pair))
+        wall = np.zeros(K)
+
+        # accumulated information along the true path (prior information first)
+        if cv_truth:
+            J = np.zeros((B, 4, 4))
+            F_inv = np.eye(4)
+            F_inv[0, 2] = F_inv[1, 3] = -sc.swarm.dt
+        else:
+            J = np.zeros((B, 2, 2))
+        if sc.estimator.prior == "gaussian":
+            J[:, 0, 0] = J[:, 1, 1] = sc.estimator.prior_std**-2
+            if cv_truth:
+                J[:, 2, 2] = J[:, 3, 3] = sc.estimator.prior_velocity_std**-2
+
+        streams = _Streams(self.seed, self.runs, self.n_draw, K + 1)
+        if pl.per_run_rng:
+            plan_rngs = _planner_rngs(self.seed, self.runs)
+        else:
+            plan_rngs = _planner_rngs(self.seed, self.runs[:1])
+        cstate = None if self.comms.perfect else CommsState(self.comms, pos0, head0)
+        pl.reset(batch=B, n_uavs=M, context=ctx)
+        command = head0.copy()
+        pending: list[tuple[int, int, np.ndarray, np.ndarray]] = []
+
+        bar = None
+        if progress:
+            from tqdm.auto import tqdm
+
+            bar = tqdm(total=K + 1, desc=f"simulate {pl.name}", unit="step", file=sys.stderr)
+        done = -1
+        interrupted = False
+        try:
+            for t in range(K + 1):
+                z = streams.next()
+                pos, head, emitter = state.positions, state.headings, state.emitter
+                mean = self._measure(pos, emitter, z)
+
+                # -- share ------------------------------------------------------------
+                cmd_ok = None
+                if cstate is None:
+                    s_est, z_est, m_est = pos, mean, None
+                    if self.distributed:
+                        s_est = np.broadcast_to(pos[:, None], (B, M, M, 2)).reshape(B * M, M, 2)
+                        z_est = np.broadcast_to(mean[:, None], (B, M, M)).reshape(B * M, M)
+                    view_pos, view_head = pos, head
+                    loc_pos = np.broadcast_to(pos[:, None], (B, M, M, 2))
+                    loc_head = np.broadcast_to(head[:, None], (B, M, M))
+                else:
+                    zc = z[:, self.M * self.N + self.n_wind :] if self.comms.loss_prob else None
+                    ok, cmd_ok = self.comms.delivered(pos, zc)
+                    arrived = cstate.exchange(Message(pos, head, mean, ok, t), pos, head)
+                    if t == 0 or arrived is None or (arrived.step == 0 and t > 0):
+                        got = np.broadcast_to(eye, (B, M, M)) if t > 0 else np.ones((B, M, M), bool)
+                        a_pos, a_z = pos, mean
+                    else:
+                        got, a_pos, a_z = arrived.delivered, arrived.positions, arrived.bearings
+                    s_all = np.where(eye[None, :, :, None], pos[:, None], a_pos[:, None])
+                    z_all = np.where(eye[None], mean[:, None], a_z[:, None])
+                    if self.distributed:
+                        s_est = s_all.reshape(B * M, M, 2)
+                        z_est = z_all.reshape(B * M, M)
+                        m_est = got.reshape(B * M, M)
+                    else:
+                        s_est, z_est, m_est = s_all[:, lead], z_all[:, lead], got[:, lead]
+                    if m_est.all():
+                        m_est = None
+                    view_pos, view_head = cstate.positions[:, lead], cstate.headings[:, lead]
+                    loc_pos, loc_head = cstate.positions, cstate.headings
+
+                # -- estimate ---------------------------------------------------------
+                x, P = est.start(s_est, z_est, m_est) if t == 0 else est.update(s_est, z_est, m_est)
+                if self.distributed:
+                    x_loc = x.reshape(B, M, dim)
+                    P_loc = P.reshape(B, M, dim, dim)
+                    x_lead, P_lead = x_loc[:, lead], P_loc[:, lead]
+                else:
+                    x_lead, P_lead = x, P
+                    if cstate is None:
+                        x_loc = np.broadcast_to(x[:, None], (B, M, dim))
+                    else:
+                        x_loc = cstate.share_estimate(x, ok)
+
+                # -- record time t ----------------------------------------------------
+                out_pos[:, t], out_head[:, t], out_emit[:, t] = pos, head, emitter[:, :2]
+                out_est[:, t], out_cov[:, t] = x_lead, P_lead[:, :2, :2]
+                if out_local is not None:
+                    out_local[:, t] = x_loc
+                Jm = self._truth_info(pos, emitter)
+                if cv_truth:
+                    if t > 0:
+                        J = F_inv.T @ J @ F_inv
+                    J = J.copy()
+                    J[:, :2, :2] += Jm
+                    out_ctr[:, t] = _position_crlb_trace(J)
+                else:
+                    J = J + Jm
+                    out_ctr[:, t] = fisher.criterion_of(J, "trace")
+                done = t
+                if bar is not None:
+                    bar.update(1)
+                if t == K:
+                    break
+
+                # -- plan -------------------------------------------------------------
+                view = SwarmView(
+                    positions=view_pos,
+                    headings=view_head,
+                    estimate=x_lead[:, :2],
+                    info=information_of(P_lead[:, :2, :2]),
+                    step=t,
+                    local_positions=loc_pos,
+                    local_headings=loc_head,
+                    local_estimates=x_loc[..., :2],
+                )
+                t0 = time.perf_counter()
+                if pl.per_run_rng:
+                    u_plan = np.concatenate(
+                        [
+                            np.asarray(pl.plan(_view_slice(view, b), ctx, plan_rngs[b]))
+                            for b in range(B)
+                        ]
+                    )
+                else:
+                    u_plan = np.asarray(pl.plan(view, ctx, plan_rngs[0]), dtype=np.float64)
+                wall[t] = time.perf_counter() - t0
+                if u_plan.shape != (B, M) or not np.all(np.isfinite(u_plan)):
+                    raise ValueError(
+                        f"planner {pl.name!r} returned headings of shape {u_plan.shape} "
+                        f"(finite: {bool(np.all(np.isfinite(u_plan)))}); expected finite {(B, M)}"
+                    )
+                turn = np.abs(wrap_pi(u_plan - head))
+                excess = np.maximum(turn - c.u_max, 0.0)
+                excess[excess < 1e-12] = 0.0
+                v_turn[:, t] = excess
+                u_req = np.where(excess > 0, clip_turn(head, u_plan, u_max=c.u_max), u_plan)
+
+                # -- actuate ----------------------------------------------------------
+                if pl.centralized:
+                    delay = float(pl.decision_delay(ctx))
+                    d = math.ceil(delay / sc.swarm.dt - 1e-9) if delay > 0 else 0
+                    ok_cmd = np.ones((B, M), bool) if cmd_ok is None else cmd_ok
+                    pending.append((t + d, t, u_req, ok_cmd))
+                    due = sorted((p for p in pending if p[0] <= t), key=lambda p: p[1])
+                    pending = [p for p in pending if p[0] > t]
+                    for _, _, u_cmd, ok_c in due:
+                        command = np.where(ok_c, u_cmd, command)
+                    dev = np.abs(wrap_pi(command - head))
+                    u_next = np.where(
+                        dev <= c.u_max, command, clip_turn(head, command, u_max=c.u_max)
+                    )
+                    est_used = np.broadcast_to(x_lead[:, None, :2], (B, M, 2))
+                else:
+                    u_next = u_req
+                    est_used = x_loc[..., :2]
+
+                # -- move -------------------------------------------------------------
+                wz = z[:, M * self.N : M * self.N + self.n_wind] if self.wind is not None else None
+                state = motion_step(
+                    state, u_next, speed=ctx.speed, dt=ctx.dt, wind=self.wind, normals=wz
+                )
+                nxt = state.positions
+                v_range[:, t] = _range_violation(nxt, est_used, c)
+                v_true[:, t] = _range_violation(
+                    nxt, np.broadcast_to(state.emitter[:, None, :2], (B, M, 2)), c
+                )
+                v_pair[:, t] = pair_violation(nxt, c)
+        except KeyboardInterrupt:
+            interrupted = True
+            if done < 0:
+                raise
+        finally:
+            if bar is not None:
+                bar.close()
+
+        n = done + 1
+        return SimulationResult(
+            scenario=sc,
+            planner=pl.name,
+            seed=self.seed,
+            run_index=self.runs.copy(),
+            positions=out_pos[:, :n],
+            headings=out_head[:, :n],
+            estimates=out_est[:, :n],
+            position_cov=out_cov[:, :n],
+            emitter=out_emit[:, :n],
+            crlb_trace=out_ctr[:, :n],
+            violations=Violations(
+                turn=v_turn[:, : n - 1],
+                range=v_range[:, : n - 1],
+                range_true=v_true[:, : n - 1],
+                pair=v_pair[:, : n - 1],
+            ),
+            decision_wall_s=wall[: n - 1],
+            interrupted=interrupted,
+            local_estimates=None if out_local is None else out_local[:, :n],
+        )
+
+
+def _range_violation(positions, estimate, c) -> np.ndarray:
+    """Per-UAV range violation ``(B, M)`` against per-UAV estimates ``(B, M, 2)``."""
+    d = positions - estimate
+    r = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
+    return np.maximum(c.r_low - r, 0.0) + np.maximum(r - c.r_high, 0.0)
+
+
+def _position_crlb_trace(J) -> np.ndarray:
+    """Trace of the position block of :math:`J^{-1}` for 4x4 information; inf if singular."""
+    w = np.linalg.eigvalsh(J)
+    sing = ~(w[:, 0] > fisher.SINGULAR_RTOL * np.maximum(w[:, -1], 0.0))
+    out = np.full(J.shape[0], np.inf)
+    ok = ~sing
+    if ok.any():
+        inv = np.linalg.inv(J[ok])
+        out[ok] = inv[:, 0, 0] + inv[:, 1, 1]
+    return out
+
+
+def run_simulation(
+    scenario: Scenario,
+    planner=None,
+    *,
+    runs: int | None = None,
+    steps: int | None = None,
+    seed: int | None = None,
+    progress: bool = False,
+    planner_options: dict | None = None,
+    results_path=None,
+) -> SimulationResult:
+    """Run the scenario's Monte Carlo simulation (all runs batched).
+
+    Parameters
+    ----------
+    scenario : Scenario
+    planner : None, str or Planner
+        None: the scenario's ``planner``; a registry name (``"straight"``, ``"crto"``,
+        ``"dcag"``); or an instance.
+    runs, steps, seed : int, optional
+        Override the scenario's values.
+    progress : bool
+        tqdm bar on stderr.
+    planner_options : dict, optional
+        Keyword options for a planner given by name (merged over the scenario's).
+    results_path : path, optional
+        Write the NetCDF results there (also after Ctrl-C, with the finished steps).
+
+    Raises
+    ------
+    SimulationInterrupted
+        (a KeyboardInterrupt) after Ctrl-C; ``.result`` holds the finished steps, already
+        written to ``results_path``.
+    """
+    updates = {k: v for k, v in (("runs", runs), ("steps", steps), ("seed", seed)) if v is not None}
+    sc = scenario.with_updates(**updates) if updates else scenario
+    # a second Ctrl-C while the partial results are written must not lose them
+    res = simulate_runs(
+        sc, np.arange(sc.runs), planner=planner, planner_options=planner_options, progress=progress
+    )
+    if res.interrupted:
+        previous = signal.getsignal(signal.SIGINT)
+        try:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+        except ValueError:  # not the main thread
+            previous = None
+        try:
+            if results_path is not None:
+                res.save(results_path)
+        finally:
+            if previous is not None:
+                signal.signal(signal.SIGINT, previous)
+        raise SimulationInterrupted(res, results_path)
+    if results_path is not None:
+        res.save(results_path)
+    return res

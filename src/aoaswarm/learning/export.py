@@ -1,0 +1,146 @@
+"""ONNX export of DCAG policies, with metadata, and reading weights back (resume).
+
+The graph is built directly with :mod:`onnx.helper` from the weights (no torch needed, so
+networks trained by CMA-ES export the same way). For input ``features`` ``(B, M, F)``::
+
+    z = Transpose(features, perm=[1, 0, 2])          # (M, B, F)
+    z = act(MatMul(z, W_l) + b_l)  for each hidden layer   (W_l: (M, n_in, n_out))
+    outputs = Transpose(MatMul(z, W_L) + b_L, perm=[1, 0, 2])   # (B, M, O)
+
+float32 throughout; the batch dimension is dynamic. The metadata (JSON, key
+``"aoaswarm"`` of ``metadata_props``) holds the format version, the :class:`PolicySpec`
+(``n_uavs`` and the feature spec), the training-data hash and the package version; a JSON
+sidecar next to the file repeats it for people and tools.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from .base import FORMAT_VERSION, MLPWeights, PolicySpec, dumps_metadata
+
+META_KEY = "aoaswarm"
+KIND = "aoaswarm-dcag-policy"
+OPSET = 17
+
+
+def build_metadata(spec: PolicySpec, *, data_hash: str | None = None, **extra) -> dict:
+    """Model metadata: format, spec, feature layout, data hash, package version, extras."""
+    from .. import __version__
+
+    meta = {
+        "kind": KIND,
+        "format": FORMAT_VERSION,
+        "n_uavs": spec.n_uavs,
+        "spec": spec.to_dict(),
+        "features": {
+            "mode": spec.mode,
+            "n_features": spec.n_features,
+            "head": spec.head,
+            "n_outputs": spec.n_outputs,
+            "order": "self first, then the others in index order",
+        },
+        "data_hash": data_hash,
+        "package_version": __version__,
+    }
+    meta.update(extra)
+    return meta
+
+
+def to_onnx(weights: MLPWeights, spec: PolicySpec, metadata: dict):
+    """The policy as an :class:`onnx.ModelProto` (checked)."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    if weights.layer_sizes != spec.layer_sizes or weights.n_uavs != spec.n_uavs:
+        raise ValueError(
+            f"weights of layer sizes {weights.layer_sizes} for {weights.n_uavs} UAVs do not fit "
+            f"the spec {spec.layer_sizes} for {spec.n_uavs}"
+        )
+    m, f, o = spec.n_uavs, spec.n_features, spec.n_outputs
+    nodes = [helper.make_node("Transpose", ["features"], ["z0"], perm=[1, 0, 2])]
+    inits = []
+    last = len(weights.weights) - 1
+    cur = "z0"
+    act = "Tanh" if weights.activation == "tanh" else "Relu"
+    for i, (w, b) in enumerate(zip(weights.weights, weights.biases, strict=True)):
+        inits.append(numpy_helper.from_array(w.astype(np.float32), f"W{i}"))
+        inits.append(numpy_helper.from_array(b[:, None, :].astype(np.float32), f"b{i}"))
+        nodes.append(helper.make_node("MatMul", [cur, f"W{i}"], [f"m{i}"]))
+        nodes.append(helper.make_node("Add", [f"m{i}", f"b{i}"], [f"a{i}"]))
+        if i < last:
+            nodes.append(helper.make_node(act, [f"a{i}"], [f"z{i + 1}"]))
+            cur = f"z{i + 1}"
+        else:
+            cur = f"a{i}"
+    nodes.append(helper.make_node("Transpose", [cur], ["outputs"], perm=[1, 0, 2]))
+    graph = helper.make_graph(
+        nodes,
+        "dcag_policy",
+        [helper.make_tensor_value_info("features", TensorProto.FLOAT, ["batch", m, f])],
+        [helper.make_tensor_value_info("outputs", TensorProto.FLOAT, ["batch", m, o])],
+        initializer=inits,
+    )
+    model = helper.make_model(
+        graph, opset_imports=[helper.make_opsetid("", OPSET)], producer_name="aoaswarm"
+    )
+    model.ir_version = 8
+    helper.set_model_props(model, {META_KEY: dumps_metadata(metadata)})
+    onnx.checker.check_model(model)
+    return model
+
+
+def save_policy(path, weights: MLPWeights, spec: PolicySpec, metadata: dict) -> Path:
+    """Write ``path`` (ONNX) and its JSON sidecar ``path.with_suffix('.json')``."""
+    path = Path(path)
+    model = to_onnx(weights, spec, metadata)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_bytes(model.SerializeToString())
+    path.with_suffix(".json").write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
+    return path
+
+
+def read_metadata_props(props: dict, source) -> dict:
+    """Parse and check the embedded metadata of a model (``ValueError`` if absent or foreign)."""
+    raw = props.get(META_KEY)
+    if raw is None:
+        raise ValueError(f"{source} is not an aoaswarm DCAG model (no '{META_KEY}' metadata)")
+    try:
+        meta = json.loads(raw)
+    except json.JSONDecodeError as exc:
+        raise ValueError(f"{source}: corrupt model metadata: {exc}") from exc
+    if meta.get("kind") != KIND:
+        raise ValueError(f"{source} is not an aoaswarm DCAG model (kind {meta.get('kind')!r})")
+    if meta.get("format") != FORMAT_VERSION:
+        raise ValueError(
+            f"{source}: model format {meta.get('format')!r} is not supported "
+            f"(this version reads {FORMAT_VERSION})"
+        )
+    return meta
+
+
+def load_weights(path) -> tuple[MLPWeights, PolicySpec, dict]:
+    """Weights, spec and metadata of a saved policy (to resume training or inspect it)."""
+    import onnx
+    from onnx import numpy_helper
+
+    try:
+        model = onnx.load(str(path))
+    except Exception as exc:  # protobuf DecodeError, OSError, ...
+        raise ValueError(f"cannot read DCAG model {path}: {exc}") from exc
+    meta = read_metadata_props({p.key: p.value for p in model.metadata_props}, path)
+    spec = PolicySpec.from_dict(meta["spec"])
+    arrays = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
+    n_layers = len(spec.layer_sizes) - 1
+    try:
+        ws = tuple(arrays[f"W{i}"].astype(np.float64) for i in range(n_layers))
+        bs = tuple(arrays[f"b{i}"][:, 0, :].astype(np.float64) for i in range(n_layers))
+    except KeyError as exc:
+        raise ValueError(f"{path}: missing weight tensor {exc}") from exc
+    weights = MLPWeights(ws, bs, spec.activation)
+    if weights.layer_sizes != spec.layer_sizes:
+        raise ValueError(f"{path}: weight shapes {weights.layer_sizes} != spec {spec.layer_sizes}")
+    return weights, spec, meta

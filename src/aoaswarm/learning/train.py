@@ -1,0 +1,383 @@
+r"""Offline training of the per-UAV DCAG networks: Adam (gradient) or CMA-ES (evolution).
+
+One *generation* is one epoch of minibatch Adam, or one ask/tell step of CMA-ES (one
+independent CMA-ES per UAV, as the paper trains one network per UAV). After every generation
+the mean heading deviation
+
+.. math:: \bar\delta = \frac{1}{N}\sum_n |\mathrm{wrap}_\pi(\hat u_n - u^*_n)| \quad [\deg]
+
+of the decoded next heading :math:`\hat u` (what the UAV would fly) against the CRTO label
+:math:`u^*` is recorded per UAV on the training and the test split (the paper's Fig. 10),
+beside two baselines: keep the current heading, and turn toward the emitter at the turn limit.
+
+Checkpoints (``STEM.gen{G}.onnx`` + ``.json`` + ``.state.npz``: optimizer state and history as
+plain arrays, never pickles) can be resumed. Adam resumes exactly (moments restored, the
+shuffling of epoch ``g`` is drawn from ``SeedSequence(seed, spawn_key=(1, g))``, the learning
+rate is a fixed cosine schedule of the generation). CMA-ES resumes from the saved mean and
+step size with a fresh covariance (the ``cma`` package state is not serializable without
+pickle).
+"""
+
+from __future__ import annotations
+
+import contextlib
+import itertools
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core.angles import wrap_pi
+from ..dynamics.kinematics import clip_turn
+from .base import MLPWeights, PolicySpec, mlp_forward, population_forward
+from .dataset import HeadingDataset
+from .export import build_metadata, load_weights, save_policy
+from .features import decode, full_view, own_bearing
+
+OPTIMIZERS = ("adam", "cmaes")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training options (see the module docstring)."""
+
+    optimizer: str = "adam"
+    generations: int = 100
+    checkpoints: tuple[int, ...] = ()
+    seed: int = 0
+    test_fraction: float = 0.2
+    batch_size: int = 256
+    lr: float = 3e-3
+    popsize: int | None = None
+    sigma0: float = 0.3
+    fitness_rows: int = 4096
+    eval_rows: int = 20000
+    threads: int = 1
+
+    def __post_init__(self):
+        if self.optimizer not in OPTIMIZERS:
+            raise ValueError(f"`optimizer` must be one of {OPTIMIZERS}, got {self.optimizer!r}")
+        if int(self.generations) < 0:
+            raise ValueError(f"`generations` must be >= 0, got {self.generations}")
+        if any(int(c) < 0 for c in self.checkpoints):
+            raise ValueError(f"`checkpoints` must be >= 0, got {self.checkpoints}")
+        object.__setattr__(self, "checkpoints", tuple(sorted({int(c) for c in self.checkpoints})))
+        for name in ("batch_size", "fitness_rows", "eval_rows", "threads"):
+            if int(getattr(self, name)) < 1:
+                raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+        if not (self.lr > 0 and self.sigma0 > 0):
+            raise ValueError("`lr` and `sigma0` must be positive")
+        if self.popsize is not None and int(self.popsize) < 2:
+            raise ValueError(f"`popsize` must be >= 2, got {self.popsize}")
+
+
+@dataclass
+class TrainResult:
+    """Outcome of :func:`train`."""
+
+    weights: MLPWeights
+    spec: PolicySpec
+    history: list[dict]
+    baselines: dict
+    generation: int
+    data_hash: str
+    checkpoints: list[str] = field(default_factory=list)
+
+    def final(self) -> dict:
+        """Deviation [deg] per UAV of the last generation on both splits."""
+        rows = [h for h in self.history if h["generation"] == self.generation]
+        return {
+            "train_deg": [h["train_deg"] for h in rows],
+            "test_deg": [h["test_deg"] for h in rows],
+        }
+
+    def metadata(self, config: TrainConfig) -> dict:
+        return build_metadata(
+            self.spec,
+            data_hash=self.data_hash,
+            training={
+                "optimizer": config.optimizer,
+                "generation": self.generation,
+                "config": asdict(config),
+                **self.final(),
+                "baselines_test_deg": self.baselines,
+            },
+        )
+
+
+# -- evaluation -------------------------------------------------------------------------------
+def deviation_deg(spec: PolicySpec, outputs, current, labels) -> np.ndarray:
+    """Mean absolute wrapped deviation [deg] per UAV of decoded outputs vs labels, ``(M,)``."""
+    pred = decode(spec, outputs, current)
+    return np.rad2deg(np.abs(wrap_pi(pred - labels)).mean(axis=0))
+
+
+def baselines(spec: PolicySpec, dataset: HeadingDataset) -> dict:
+    """Deviation [deg] per UAV of "keep current heading" and "turn toward the emitter"."""
+    h, lab = dataset.headings, dataset.labels
+    lp, _, le = full_view(dataset.positions, h, dataset.estimates)
+    toward = clip_turn(h, own_bearing(lp, le), u_max=spec.u_max)
+    dev = lambda u: np.rad2deg(np.abs(wrap_pi(u - lab)).mean(axis=0)).tolist()  # noqa: E731
+    return {"keep_heading": dev(h), "toward_emitter": dev(toward)}
+
+
+def evaluate(weights: MLPWeights, spec: PolicySpec, dataset: HeadingDataset) -> np.ndarray:
+    """Mean deviation [deg] per UAV of a network on a dataset (float64 reference forward)."""
+    out = mlp_forward(weights, dataset.features(spec))
+    return deviation_deg(spec, out, dataset.headings, dataset.labels)
+
+
+def _np_loss(spec, out, target):
+    """Per-candidate loss for CMA-ES: ``out`` (P, N, O), ``target`` (N, ...) -> (P,)."""
+    if spec.head == "dual":
+        d = np.minimum(np.abs(out[..., 0] - target[:, 0]), np.abs(out[..., 1] - target[:, 1]))
+        return d.mean(axis=1)
+    if spec.head == "classes":
+        mx = out.max(axis=-1, keepdims=True)
+        lse = np.log(np.exp(out - mx).sum(-1)) + mx[..., 0]
+        picked = np.take_along_axis(out, target[None, :, None], axis=-1)[..., 0]
+        return (lse - picked).mean(axis=1)
+    return ((out - target) ** 2).sum(-1).mean(axis=1)
+
+
+def _unflatten(sizes, X):
+    """Population matrix ``(P, n_params)`` -> per-layer weights and biases."""
+    ws, bs, i = [], [], 0
+    for n_in, n_out in itertools.pairwise(sizes):
+        ws.append(X[:, i : i + n_in * n_out].reshape(-1, n_in, n_out))
+        i += n_in * n_out
+        bs.append(X[:, i : i + n_out])
+        i += n_out
+    return ws, bs
+
+
+@contextlib.contextmanager
+def _global_numpy_rng_untouched():
+    # the cma package seeds and draws from numpy's global generator; restore it afterwards
+    state = np.random.get_state()  # noqa: NPY002
+    try:
+        yield
+    finally:
+        np.random.set_state(state)  # noqa: NPY002
+
+
+# -- training ---------------------------------------------------------------------------------
+class _Recorder:
+    def __init__(self, spec, train_set, test_set, eval_rows, history):
+        self.spec = spec
+        sub = train_set.subset(np.arange(min(eval_rows, train_set.n_configs)))
+        self.sets = {
+            "train": (sub.features(spec), sub.headings, sub.labels),
+            "test": (test_set.features(spec), test_set.headings, test_set.labels),
+        }
+        self.history = history
+
+    def __call__(self, g, weights, losses=None):
+        dev = {k: deviation_deg(self.spec, mlp_forward(weights, f), h, lab)
+               for k, (f, h, lab) in self.sets.items()}  # fmt: skip
+        for a in range(self.spec.n_uavs):
+            row = {
+                "generation": int(g),
+                "uav": a,
+                "train_deg": float(dev["train"][a]),
+                "test_deg": float(dev["test"][a]),
+            }
+            if losses is not None:
+                row["loss"] = float(losses[a])
+            self.history.append(row)
+        return dev
+
+
+def _history_arrays(history):
+    keys = ("generation", "uav", "train_deg", "test_deg")
+    return {f"history_{k}": np.array([h[k] for h in history]) for k in keys}
+
+
+def _history_from(state):
+    if "history_generation" not in state:
+        return []
+    cols = [state[f"history_{k}"] for k in ("generation", "uav", "train_deg", "test_deg")]
+    return [
+        {"generation": int(g), "uav": int(a), "train_deg": float(tr), "test_deg": float(te)}
+        for g, a, tr, te in zip(*cols, strict=True)
+    ]
+
+
+def checkpoint_path(stem, generation: int) -> Path:
+    """``STEM.gen{G}.onnx`` for an output ``STEM.onnx`` (or a bare stem)."""
+    stem = Path(stem)
+    base = stem.with_suffix("") if stem.suffix == ".onnx" else stem
+    return base.with_name(f"{base.name}.gen{int(generation)}.onnx")
+
+
+def train(
+    dataset: HeadingDataset,
+    spec: PolicySpec,
+    config: TrainConfig,
+    *,
+    checkpoint_stem=None,
+    resume=None,
+    progress: bool = False,
+) -> TrainResult:
+    """Train the ``M`` networks of ``spec`` on ``dataset``.
+
+    Parameters
+    ----------
+    dataset : HeadingDataset
+        Split into train/test by ``config.test_fraction`` with ``config.seed``.
+    spec : PolicySpec
+        Architecture and features (ignored when resuming: the checkpoint's spec is used).
+    config : TrainConfig
+    checkpoint_stem : path, optional
+        Where checkpoints go (``STEM.gen{G}.onnx``); needed when ``config.checkpoints`` is set.
+    resume : path, optional
+        A checkpoint written by this function; training continues at its generation + 1.
+    progress : bool
+        tqdm progress bar on stderr.
+    """
+    from tqdm.auto import tqdm
+
+    if dataset.n_uavs != spec.n_uavs:
+        raise ValueError(f"dataset has {dataset.n_uavs} UAVs, the spec {spec.n_uavs}")
+    if config.checkpoints and checkpoint_stem is None:
+        raise ValueError("`checkpoint_stem` is required when `checkpoints` are requested")
+    data_hash = dataset.data_hash()
+    train_set, test_set = dataset.split(config.test_fraction, config.seed)
+    history: list[dict] = []
+    state: dict = {}
+    start = 0
+    if resume is not None:
+        weights, spec, meta = load_weights(resume)
+        tr = meta.get("training") or {}
+        if meta.get("data_hash") != data_hash:
+            raise ValueError(f"checkpoint {resume} was trained on other data (hash mismatch)")
+        if tr.get("optimizer") != config.optimizer:
+            raise ValueError(
+                f"checkpoint {resume} was trained with {tr.get('optimizer')!r}, "
+                f"not {config.optimizer!r}"
+            )
+        start = int(tr["generation"])
+        state_file = Path(resume).with_suffix(".state.npz")
+        if state_file.is_file():
+            with np.load(state_file) as z:
+                state = {k: z[k] for k in z.files}
+            history = [h for h in _history_from(state) if h["generation"] <= start]
+    else:
+        init_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(0,)))
+        weights = MLPWeights.init(spec, init_rng)
+    if dataset.n_uavs != spec.n_uavs:
+        raise ValueError(f"dataset has {dataset.n_uavs} UAVs, the checkpoint {spec.n_uavs}")
+    base = baselines(spec, test_set)
+    record = _Recorder(spec, train_set, test_set, config.eval_rows, history)
+    result = TrainResult(weights, spec, history, base, start, data_hash)
+    if start == 0 and not history:
+        record(0, weights)
+        if 0 in config.checkpoints:
+            _save_checkpoint(result, config, checkpoint_stem, {})
+    bar = tqdm(
+        total=config.generations,
+        initial=min(start, config.generations),
+        disable=not progress,
+        desc=f"{config.optimizer} M={spec.n_uavs}",
+        unit="gen",
+    )
+    step = _adam_steps if config.optimizer == "adam" else _cmaes_steps
+    for g, new, losses, opt_state in step(train_set, spec, config, weights, start, state):
+        result.weights, result.generation = new, g
+        dev = record(g, new, losses)
+        bar.update(1)
+        bar.set_postfix(train=f"{dev['train'].mean():.2f}", test=f"{dev['test'].mean():.2f}")
+        if g in config.checkpoints:
+            _save_checkpoint(result, config, checkpoint_stem, opt_state())
+    bar.close()
+    return result
+
+
+def _save_checkpoint(result: TrainResult, config, stem, opt_state: dict):
+    path = checkpoint_path(stem, result.generation)
+    save_policy(path, result.weights, result.spec, result.metadata(config))
+    np.savez(path.with_suffix(".state.npz"), **opt_state, **_history_arrays(result.history))
+    result.checkpoints.append(str(path))
+
+
+def _adam_steps(train_set, spec, config, weights, start, state):
+    import torch
+
+    from .model import StackedMLP, as_tensor, loss_per_uav
+
+    torch.set_num_threads(int(config.threads))
+    model = StackedMLP(weights)
+    opt = torch.optim.Adam(model.parameters(), lr=config.lr)
+    if any(k.startswith("adam.") for k in state):
+        sd = opt.state_dict()
+        for idx in range(len(list(model.parameters()))):
+            sd["state"][idx] = {
+                name: torch.as_tensor(state[f"adam.{idx}.{name}"])
+                for name in ("step", "exp_avg", "exp_avg_sq")
+            }
+        opt.load_state_dict(sd)
+    x = as_tensor(spec, train_set.features(spec))
+    y = as_tensor(spec, train_set.targets(spec))
+    n = x.shape[0]
+
+    def opt_state():
+        out = {}
+        for idx, st in opt.state_dict()["state"].items():
+            for name, val in st.items():
+                out[f"adam.{idx}.{name}"] = np.asarray(val.detach().cpu().numpy())
+        return out
+
+    for g in range(start + 1, config.generations + 1):
+        lr = config.lr * 0.5 * (1.0 + np.cos(np.pi * (g - 1) / max(config.generations, 1)))
+        for group in opt.param_groups:
+            group["lr"] = float(max(lr, 0.02 * config.lr))
+        perm = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(1, g)))
+        perm = torch.as_tensor(perm.permutation(n))
+        total = torch.zeros(spec.n_uavs)
+        for i in range(0, n, config.batch_size):
+            idx = perm[i : i + config.batch_size]
+            per_uav = loss_per_uav(spec, model(x[idx]), y[idx])
+            opt.zero_grad(set_to_none=True)
+            per_uav.sum().backward()
+            opt.step()
+            total += per_uav.detach() * len(idx)
+        yield g, model.to_weights(), (total / n).numpy(), opt_state
+
+
+def _cmaes_steps(train_set, spec, config, weights, start, state):
+    import cma
+
+    rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(2,)))
+    rows = rng.permutation(train_set.n_configs)[: config.fitness_rows]
+    fit = train_set.subset(np.sort(rows))
+    feats = fit.features(spec)
+    tgt = fit.targets(spec)
+    sizes = spec.layer_sizes
+    m = spec.n_uavs
+    sigmas = state.get("cmaes.sigma", np.full(m, config.sigma0))
+    with _global_numpy_rng_untouched():
+        es = []
+        for a in range(m):
+            opts = {
+                "seed": int(config.seed) * 1009 + a + 1 + start,
+                "verbose": -9,
+                "verb_log": 0,
+                "verb_disp": 0,
+                "CMA_diagonal": weights.n_params() > 2000,
+            }
+            if config.popsize:
+                opts["popsize"] = int(config.popsize)
+            es.append(cma.CMAEvolutionStrategy(weights.flat(a), float(sigmas[a]), opts))
+    for g in range(start + 1, config.generations + 1):
+        losses = np.empty(m)
+        with _global_numpy_rng_untouched():
+            for a in range(m):
+                X = np.asarray(es[a].ask())
+                ws, bs = _unflatten(sizes, X)
+                out = population_forward(ws, bs, feats[:, a], spec.activation)
+                f = _np_loss(spec, out, tgt[:, a])
+                es[a].tell(list(X), f.tolist())
+                weights = weights.with_flat(a, es[a].mean)
+                losses[a] = f.min()
+        sig = np.array([e.sigma for e in es])
+        yield g, weights, losses, lambda sig=sig: {"cmaes.sigma": sig}

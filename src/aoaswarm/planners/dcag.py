@@ -1,0 +1,180 @@
+r"""DCAG: distributed collaborative autonomous generation of headings (paper sec. V).
+
+Every UAV agent ``a`` runs its own trained network (:mod:`aoaswarm.learning`) on what it knows
+locally, received over the comms model (:class:`~aoaswarm.planners.base.SwarmView`):
+``local_positions[:, a]``, ``local_headings[:, a]`` and its own estimate
+``local_estimates[:, a]``. Agents and Monte Carlo runs are evaluated together as one batch, but
+agent ``a``'s decision is a function of its own view only (the networks are block-diagonal,
+the features and the safety filter below are per agent); no agent reads another agent's
+private state. When the view carries no local fields (a simulator without a comms model),
+every agent is given the full, shared view.
+
+**Safety filter** (per agent, local). The network's next heading :math:`\hat u_a`, already
+within the turn limit, is kept if agent ``a`` predicts it feasible; otherwise the agent flies
+the candidate :math:`u_a(k) + \mathrm{linspace}(-u_{max}, u_{max}, n)` of least predicted
+violation, and among equally good ones the closest to :math:`\hat u_a`. The prediction uses
+only agent ``a``'s view: its own next position for the candidate, the range constraint to
+its own estimate (eqs. 40-41), and each other UAV's next position extrapolated along its
+last known heading, with the anti-collision distance widened by
+:math:`2 v_0 T \sin(u_{max}/2)` (how far that UAV can deviate from the extrapolation by
+turning) and the comms distance narrowed by the same margin (eqs. 42-43).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..core.angles import wrap_pi
+from ..dynamics.kinematics import candidate_headings
+from .base import Planner, PlanningContext, SwarmView
+
+
+def _range_violation(px, py, ex, ey, c):
+    r = np.sqrt((px - ex) ** 2 + (py - ey) ** 2)
+    return np.maximum(c.r_low - r, 0.0) + np.maximum(r - c.r_high, 0.0)
+
+
+def safety_filter(
+    headings, local_positions, local_headings, local_estimates, context: PlanningContext
+) -> np.ndarray:
+    """Make each agent's proposed heading locally feasible (see the module docstring).
+
+    Parameters
+    ----------
+    headings : ndarray, shape (B, M)
+        Proposed next headings (within the turn limit).
+    local_positions : ndarray, shape (B, M, M, 2)
+    local_headings : ndarray, shape (B, M, M)
+    local_estimates : ndarray, shape (B, M, 2)
+    context : PlanningContext
+
+    Returns
+    -------
+    ndarray, shape (B, M)
+    """
+    c = context.constraints
+    step = context.speed * context.dt
+    lp = np.asarray(local_positions, dtype=np.float64)
+    lh = np.asarray(local_headings, dtype=np.float64)
+    le = np.asarray(local_estimates, dtype=np.float64)
+    u = np.asarray(headings, dtype=np.float64)
+    m = lp.shape[1]
+    diag = np.arange(m)
+    own = lp[:, diag, diag]  # (B, M, 2)
+    cur = lh[:, diag, diag]  # (B, M)
+    cand = candidate_headings(cur, u_max=c.u_max, n_headings=context.n_headings)  # (B, M, n)
+    # the proposal is evaluated as candidate number n (appended)
+    allc = np.concatenate([cand, u[..., None]], axis=-1)
+    nx = own[..., 0:1] + step * np.cos(allc)
+    ny = own[..., 1:2] + step * np.sin(allc)
+    viol = _range_violation(nx, ny, le[..., 0:1], le[..., 1:2], c)
+    if m > 1:
+        margin = 2.0 * step * np.sin(0.5 * c.u_max)
+        qx = lp[..., 0] + step * np.cos(lh)  # (B, M, M): agent a's extrapolation of UAV j
+        qy = lp[..., 1] + step * np.sin(lh)
+        dx = nx[:, :, None, :] - qx[..., None]  # (B, M(a), M(j), n+1)
+        dy = ny[:, :, None, :] - qy[..., None]
+        dist = np.sqrt(dx * dx + dy * dy)
+        pv = np.maximum(c.c_low + margin - dist, 0.0) + np.maximum(
+            dist - max(c.c_high - margin, c.c_low + margin), 0.0
+        )
+        pv[:, diag, diag] = 0.0  # an agent does not collide with itself
+        viol = viol + pv.sum(axis=2)
+    ok = viol[..., -1] <= 0.0
+    if np.all(ok):
+        return wrap_pi(u)
+    v = viol[..., :-1]
+    best = v.min(axis=-1, keepdims=True)
+    closeness = np.abs(wrap_pi(cand - u[..., None]))
+    score = np.where(v <= best + 1e-9, closeness, np.inf)
+    pick = np.take_along_axis(cand, np.argmin(score, axis=-1)[..., None], axis=-1)[..., 0]
+    return wrap_pi(np.where(ok, u, pick))
+
+
+class DCAGPlanner(Planner):
+    """Distributed learned planner (``centralized = False``: no central decision delay).
+
+    Parameters
+    ----------
+    model : path, DCAGPolicy or None
+        The exported policy. ``None`` loads the bundled model for the swarm size at
+        :meth:`reset` (bundled: M = 2 and 3; other sizes need a path).
+    safety : bool
+        Apply :func:`safety_filter` (default true).
+    threads : int
+        onnxruntime threads.
+    check : bool
+        Refuse a model made for another envelope (turn limit, ranges, step; default true).
+    """
+
+    name = "dcag"
+    centralized = False
+
+    def __init__(self, model=None, *, safety: bool = True, threads: int = 1, check: bool = True):
+        from ..learning.policy import DCAGPolicy
+
+        if isinstance(model, str | Path):
+            model = DCAGPolicy.load(model, threads=threads)
+        elif model is not None and not isinstance(model, DCAGPolicy):
+            raise ValueError(
+                f"`model` must be a path, a DCAGPolicy or None, got {type(model).__name__}"
+            )
+        self._given = model
+        self._policy = model
+        self.safety = bool(safety)
+        self.threads = int(threads)
+        self.check = bool(check)
+        self._checked: tuple | None = None
+
+    def __repr__(self) -> str:
+        src = self._policy.source if self._policy is not None else "bundled"
+        return f"DCAGPlanner(model={src!r}, safety={self.safety})"
+
+    @property
+    def policy(self):
+        return self._policy
+
+    def _ensure(self, n_uavs: int, context: PlanningContext):
+        key = (n_uavs, id(context))
+        if self._checked == key:
+            return self._policy
+        if self._given is None:
+            from ..learning.policy import bundled_policy
+
+            if self._policy is None or self._policy.n_uavs != n_uavs:
+                self._policy = bundled_policy(n_uavs, threads=self.threads)
+        if self._policy.n_uavs != n_uavs:
+            raise ValueError(
+                f"DCAG model {self._policy.source} is for {self._policy.n_uavs} UAVs, "
+                f"the swarm has {n_uavs}"
+            )
+        if self.check:
+            self._policy.check(n_uavs, context)
+        self._checked = key
+        return self._policy
+
+    def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:
+        self._checked = None
+        self._ensure(n_uavs, context)
+
+    def plan(self, view: SwarmView, context: PlanningContext, rng: np.random.Generator):
+        """Next headings ``(B, M)``; agent ``a`` uses ``view.local_*[:, a]`` only."""
+        policy = self._ensure(view.n_uavs, context)
+        lp, lh, le = local_view(view)
+        u = policy.decide(lp, lh, le)
+        if self.safety:
+            u = safety_filter(u, lp, lh, le, context)
+        return u
+
+
+def local_view(view: SwarmView):
+    """The view's local fields, or the full shared view when the simulator gives none."""
+    if view.local_positions is not None:
+        if view.local_headings is None or view.local_estimates is None:
+            raise ValueError("a SwarmView with `local_positions` needs local headings/estimates")
+        return view.local_positions, view.local_headings, view.local_estimates
+    from ..learning.features import full_view
+
+    return full_view(view.positions, view.headings, view.estimate)

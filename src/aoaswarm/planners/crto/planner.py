@@ -48,6 +48,16 @@ def _choice(name: str, value, allowed) -> str:
     return value
 
 
+def _int(name: str, value) -> int:
+    """Positive integer, also from its string form (command-line options)."""
+    if isinstance(value, str):
+        try:
+            value = int(value.strip())
+        except ValueError:
+            raise ValueError(f"`{name}` must be a positive integer, got {value!r}") from None
+    return positive_int(name, value)
+
+
 def _solver_options(solver: str, options: Mapping | None) -> dict:
     out = {}
     for key, val in dict(options or {}).items():
@@ -59,9 +69,9 @@ def _solver_options(solver: str, options: Mapping | None) -> dict:
         if key in _FLOAT_OPTIONS:
             out[key] = positive_scalar(key, val, allow_zero=True)
         elif key == "random_starts":
-            out[key] = 0 if str(val).strip() in ("0", "0.0") else positive_int(key, val)
+            out[key] = 0 if str(val).strip() == "0" else _int(key, val)
         else:
-            out[key] = positive_int(key, val)
+            out[key] = _int(key, val)
     return out
 
 
@@ -270,7 +280,7 @@ class CRTOPlanner(Planner):
         self.objective = _choice("objective", objective, OBJECTIVES)
         self.criterion = _choice("criterion", criterion, fisher.CRITERIA)
         self.solver = _choice("solver", solver, SOLVERS)
-        self.n_headings = None if n_headings is None else positive_int("n_headings", n_headings)
+        self.n_headings = None if n_headings is None else _int("n_headings", n_headings)
         if isinstance(compute_delay_s, str) and compute_delay_s.strip() == "measured":
             self.compute_delay_s: float | str = "measured"
         else:
@@ -278,7 +288,7 @@ class CRTOPlanner(Planner):
                 "compute_delay_s", compute_delay_s, allow_zero=True
             )
         self.comms_latency_s = positive_scalar("comms_latency_s", comms_latency_s, allow_zero=True)
-        self.max_joint = positive_int("max_joint", max_joint)
+        self.max_joint = _int("max_joint", max_joint)
         self.variance_term = _parse_bool("variance_term", variance_term)
         self.solver_options = _solver_options(self.solver, solver_options)
         # the GA draws random numbers: the simulator then calls it once per run with that

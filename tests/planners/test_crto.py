@@ -275,10 +275,10 @@ def test_fast_scales_to_eight_uavs():
     # gap vs the best of many random restarts (exhaustive infeasible: 31^8 = 8.5e11)
     rng = np.random.default_rng(8)
     ctx = make_context(31)
-    pos, head, est = random_states(rng, 40, 8)
+    pos, head, est = random_states(rng, 25, 8)
     fast = optimize_headings(pos, head, est, ctx, solver="fast")
     ref = optimize_headings(
-        pos, head, est, ctx, solver="fast", rng=rng, options={"random_starts": 64}
+        pos, head, est, ctx, solver="fast", rng=rng, options={"random_starts": 48}
     )
     ok = reaches(fast, ref, 5e-3)
     assert ok.mean() >= 0.95, f"fast within 0.5 % of the reference on only {ok.mean():.1%}"

@@ -1,0 +1,128 @@
+"""CRTO in the closed loop: the paper's behaviour (its Figs. 12-13 and section IV's delay claim).
+
+The runs use the simulator's batch ML estimator (``estimator.kind = "ml"``, all bearings so
+far). With the default EKF a few runs of the paper's start (400 m baseline at 11 km) diverge
+to errors of hundreds of kilometres whatever the planner, and one such run dominates an RMSE
+over 40 runs; the ML estimator does not. Per-run comparisons are paired (same seed, hence
+the same per-run random streams) and use the time-averaged log error, which a single
+outlying step cannot dominate.
+
+Statistics: for a paired comparison of two planners that made no difference, the number of
+runs in which one is better is Binomial(n, 1/2). With n = 40, P(X >= 30) = 1.1e-3 and
+P(X >= 36) = 1e-7, so the thresholds below would fail by chance with at most that
+probability when there is no effect.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import aoaswarm as aw
+from aoaswarm.core import fisher
+from aoaswarm.planners.crto import CRTOPlanner
+
+sim = pytest.importorskip("aoaswarm.sim")
+
+pytestmark = pytest.mark.slow
+
+RUNS_2 = 40
+STEPS_2 = 120
+RUNS_3 = 30
+STEPS_3 = 160
+
+
+def _scenario(name: str, runs: int, steps: int):
+    return (
+        sim.preset(name).with_updates({"estimator.kind": "ml"}).with_updates(runs=runs, steps=steps)
+    )
+
+
+def _errors(res) -> np.ndarray:
+    """Per-run position error ``(B, K+1)`` [m]."""
+    e = res.estimates[..., :2] - res.emitter
+    return np.hypot(e[..., 0], e[..., 1])
+
+
+def _mean_log_error(res, lo: int, hi: int) -> np.ndarray:
+    """Per-run mean of log error over steps ``lo..hi-1``, shape (B,)."""
+    return np.log(_errors(res)[:, lo:hi]).mean(axis=1)
+
+
+@pytest.fixture(scope="module")
+def two_uav():
+    sc = _scenario("paper-2uav", RUNS_2, STEPS_2)
+    return {
+        "crto": sim.run_simulation(sc, planner=CRTOPlanner(), seed=0),
+        "straight": sim.run_simulation(sc, planner="straight", seed=0),
+        "delayed": sim.run_simulation(sc, planner=CRTOPlanner(compute_delay_s=2.0), seed=0),
+    }
+
+
+def test_two_uavs_reach_right_angle_by_step_100(two_uav):
+    res = two_uav["crto"]
+    assert res.subtended.shape == (STEPS_2, 1)
+    phi12 = np.rad2deg(res.subtended[:, 0])  # mean over runs; index k-1 is step k
+    # the paper: phi_12 grows from ~0 and is about pi/2 after ~80-100 steps
+    assert phi12[9] < 10.0
+    assert 75.0 <= phi12[99] <= 105.0, phi12[99]
+    per_run = np.rad2deg(sim.results.subtended_angles(res.positions, res.emitter))[:, 100, 0]
+    assert 75.0 <= np.median(per_run) <= 105.0, np.median(per_run)
+
+
+def test_two_uav_rmse_converges_and_straight_line_is_far_worse(two_uav):
+    crto, straight = two_uav["crto"], two_uav["straight"]
+    assert crto.rmse[-1] < 20.0, crto.rmse[-1]
+    assert crto.rmse[-1] < 1e-2 * crto.rmse.max()
+    # paired per-run comparison over the approach (steps 60-110), see the module docstring
+    better = _mean_log_error(crto, 60, 110) < _mean_log_error(straight, 60, 110)
+    assert better.sum() >= 36, better.sum()
+    e_c, e_s = _errors(crto), _errors(straight)
+    assert np.median(e_s[:, 90]) > 10.0 * np.median(e_c[:, 90])
+
+
+def test_compute_delay_of_two_seconds_raises_the_error(two_uav):
+    crto, delayed = two_uav["crto"], two_uav["delayed"]
+    assert delayed.decision_time_s > 0.0
+    # a 2 s decision delay (2 steps) is applied to stale states during the approach
+    d_log = _mean_log_error(delayed, 60, 120) - _mean_log_error(crto, 60, 120)
+    assert (d_log > 0).sum() >= 30, (d_log > 0).sum()
+    # geometric-mean error over the approach at least 15 % higher (measured: about 33 %)
+    assert np.exp(d_log.mean()) > 1.15, np.exp(d_log.mean())
+
+
+def _fold(a):
+    """Pairwise angle modulo the optimum's symmetries (phi_i -> phi_i + pi, reflection)."""
+    a = np.mod(a, np.pi)
+    return np.minimum(a, np.pi - a)
+
+
+def test_three_uavs_end_near_the_optimal_geometry():
+    sc = _scenario("paper-3uav", RUNS_3, STEPS_3)
+    res = sim.run_simulation(sc, planner=CRTOPlanner(), seed=0)
+    noise = sc.planning_context().noise
+    pos, em = res.positions[:, -1], res.emitter[:, -1]
+    d = em[:, None, :] - pos
+    phi = np.arctan2(d[..., 1], d[..., 0])
+    r = np.hypot(d[..., 0], d[..., 1])
+    i, j = np.triu_indices(3, k=1)
+    sim_ang = np.rad2deg(_fold(phi[:, i] - phi[:, j]))
+    opt = [aw.geometry.optimal_angles(rb, noise) for rb in r]
+    opt_ang = np.rad2deg(np.array([_fold(o.angles[i] - o.angles[j]) for o in opt]))
+    dev = np.abs(sim_ang - opt_ang)  # (runs, pairs) [deg]
+    # the swarm ends circling at R_l = 1 km (equal ranges: the optimum is 60/60/60 deg)
+    assert np.all(np.abs(r - 1000.0) < 200.0)
+    # median over runs of the RMS over the three pairs: within 15 deg of the optimum
+    rms = np.sqrt((dev**2).mean(axis=1))
+    assert np.median(rms) <= 15.0, np.median(rms)
+    assert np.median(dev) <= 15.0
+    # the information agrees too: CRLB trace within 10 % of the optimal geometry's
+    # (same ranges) in most runs
+    opt_pos = em[:, None, :] - r[..., None] * np.stack(
+        [np.cos([o.angles for o in opt]), np.sin([o.angles for o in opt])], axis=-1
+    )
+    ratio = fisher.trace_crlb(pos, em, noise, samples=50) / fisher.trace_crlb(
+        opt_pos, em, noise, samples=50
+    )
+    assert np.all(ratio >= 1.0 - 1e-9)  # the optimum is optimal
+    assert np.mean(ratio <= 1.10) >= 0.8, np.quantile(ratio, [0.5, 0.8])

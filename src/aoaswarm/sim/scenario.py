@@ -174,7 +174,7 @@ class EstimatorConfig(_Config):
         default="auto", description="filter motion model; 'auto' = the emitter's"
     )
     prior: Literal["bearings", "gaussian"] = "bearings"
-    prior_mean: Point = (0.0, 0.0)
+    prior_mean: Point | None = Field(default=None, description="[m], with prior = 'gaussian'")
     prior_std: float = Field(default=10000.0, gt=0, description="[m] (ours)")
     prior_velocity_std: float = Field(default=20.0, gt=0, description="[m/s] cv filters (ours)")
     process_noise: float = Field(
@@ -184,6 +184,12 @@ class EstimatorConfig(_Config):
     )
     distributed: bool = False
     window: int = Field(default=0, ge=0, description="batch estimators: steps used, 0 = all")
+
+    @model_validator(mode="after")
+    def _check(self):
+        if self.prior == "gaussian" and self.prior_mean is None:
+            raise ValueError("`prior_mean` is required with prior = 'gaussian'")
+        return self
 
 
 class WindConfig(_Config):

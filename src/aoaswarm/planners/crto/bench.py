@@ -1,0 +1,192 @@
+r"""Benchmark of the CRTO solvers: decision time and optimality gap against the swarm size M.
+
+For each M, seeded paper-like swarm states (UAVs 5-15 km from the estimate, a few hundred
+metres to a few kilometres apart, random headings) are solved one state at a time, as a
+central node would, by each solver. Reported per (M, solver):
+
+- ``decision_time_s``: median wall time of one single-swarm decision;
+- ``gap``: mean relative criterion excess :math:`f/f^\star - 1` over the reference
+  :math:`f^\star`, the exhaustive optimum where :math:`n^M` is within ``max_joint``, else the
+  best of the fast solver with many random restarts and a long GA run (``reference``
+  says which); ``gap_max`` is the worst state. The exhaustive solver's own gap is 0.
+
+Usage::
+
+    from aoaswarm.planners.crto.bench import bench_crto
+    bench_crto(uavs=range(2, 9))  # {"crto": [{"uavs": 2, "solver": "fast", ...}, ...]}
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+
+from ...core._validate import positive_int
+from ...core.noise import RangeDependentNoise
+from ...dynamics.constraints import Constraints
+from ..base import PlanningContext
+from .base import SOLVERS
+from .exhaustive import joint_size
+from .planner import optimize_headings
+
+#: largest joint space the benchmark enumerates (31 headings: M <= 5, about 1 s per state)
+BENCH_MAX_JOINT = 30_000_000
+
+#: the paper's average decision times on an Intel i7-6500U (its Fig. 13d; endpoints only)
+PAPER_TIMES_S = {"crto": {2: 1.28, 8: 29.12}, "dcag": {2: 2.64e-3, 8: 1.65e-2}}
+
+
+def bench_context(n_headings: int = 31) -> PlanningContext:
+    """The paper's motion, constraints and noise (DESIGN sections 3 and 6)."""
+    return PlanningContext(
+        speed=100.0,
+        dt=1.0,
+        constraints=Constraints(),
+        noise=RangeDependentNoise(),
+        samples=50,
+        n_headings=n_headings,
+    )
+
+
+def bench_states(rng: np.random.Generator, n_states: int, n_uavs: int):
+    """Paper-like swarm states ``(positions (S, M, 2), headings (S, M), estimate (S, 2))``."""
+    est = rng.normal(0.0, 300.0, (n_states, 2))
+    r = rng.uniform(5000.0, 15000.0, n_states)
+    th = rng.uniform(-np.pi, np.pi, n_states)
+    centre = est + np.stack([r * np.cos(th), r * np.sin(th)], axis=-1)
+    spread = rng.uniform(300.0, 3000.0, (n_states, 1, 1))
+    pos = centre[:, None, :] + spread * rng.normal(size=(n_states, n_uavs, 2))
+    head = rng.uniform(-np.pi, np.pi, (n_states, n_uavs))
+    return pos, head, est
+
+
+def _time_one(fn, repeats: int) -> tuple[float, object]:
+    times, out = [], None
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times)), out
+
+
+def _relative_gap(sol, ref) -> np.ndarray:
+    """Criterion excess over the reference; ``inf`` where the solution violates more."""
+    worse_v = sol.violation > ref.violation * (1 + 1e-9) + 1e-9
+    return np.where(worse_v, np.inf, sol.value / ref.value - 1.0)
+
+
+def bench_crto(
+    *,
+    uavs=range(2, 9),
+    solvers=SOLVERS,
+    n_headings: int = 31,
+    states: int = 10,
+    exhaustive_states: int = 3,
+    repeats: int = 3,
+    max_joint: int = BENCH_MAX_JOINT,
+    seed: int = 0,
+    progress=None,
+) -> dict:
+    """Decision time and gap of each solver for each swarm size.
+
+    Parameters
+    ----------
+    uavs : iterable of int
+        Swarm sizes M.
+    solvers : iterable of str
+        Any of ``"exhaustive"``, ``"evolutionary"``, ``"fast"``; exhaustive runs only where
+        :math:`n^M \\le` ``max_joint``.
+    n_headings : int
+        Candidates per UAV.
+    states, exhaustive_states : int
+        States per M (fewer for the exhaustive solver, which also sets the reference).
+    repeats : int
+        Timed repetitions of each single-state decision (the median is kept).
+    max_joint : int
+        Largest :math:`n^M` enumerated.
+    seed : int
+        Seed of the states and of the evolutionary solver.
+    progress : callable, optional
+        Called with a one-line message after each (M, solver).
+
+    Returns
+    -------
+    dict
+        ``{"crto": [{"uavs", "solver", "decision_time_s", "gap", "gap_max", "reference",
+        "states", "n_headings"}, ...]}``.
+    """
+    sizes = [positive_int("uavs", m) for m in uavs]
+    solvers = list(solvers)
+    for s in solvers:
+        if s not in SOLVERS:
+            raise ValueError(f"`solvers` entries must be among {SOLVERS}, got {s!r}")
+    n = positive_int("n_headings", n_headings)
+    S = positive_int("states", states)
+    ctx = bench_context(n)
+    rows = []
+    for M in sizes:
+        rng = np.random.default_rng([seed, M])
+        exact = joint_size(n, M) <= max_joint
+        n_states = min(S, positive_int("exhaustive_states", exhaustive_states)) if exact else S
+        pos, head, est = bench_states(rng, n_states, M)
+        timings: dict[str, list[float]] = {s: [] for s in solvers}
+        sols: dict[str, list] = {s: [] for s in solvers}
+        refs = []
+        for b in range(n_states):
+            args = (pos[b : b + 1], head[b : b + 1], est[b : b + 1], ctx)
+            for s in solvers:
+                if s == "exhaustive" and not exact:
+                    continue
+                reps = 1 if s == "exhaustive" else repeats
+                ga_rng = np.random.default_rng([seed, M, b])
+                t, sol = _time_one(
+                    lambda s=s, g=ga_rng, a=args: optimize_headings(
+                        *a, solver=s, rng=g, max_joint=max_joint
+                    ),
+                    reps,
+                )
+                timings[s].append(t)
+                sols[s].append(sol)
+            if exact:
+                ref = (
+                    sols["exhaustive"][-1]
+                    if "exhaustive" in solvers
+                    else optimize_headings(*args, solver="exhaustive", max_joint=max_joint)
+                )
+            else:
+                ref = _best_of_restarts(args, np.random.default_rng([seed, M, b, 1]))
+            refs.append(ref)
+        for s in solvers:
+            if not timings[s]:
+                continue
+            gaps = np.array([_relative_gap(x, r)[0] for x, r in zip(sols[s], refs, strict=True)])
+            rows.append(
+                {
+                    "uavs": M,
+                    "solver": s,
+                    "decision_time_s": float(np.median(timings[s])),
+                    "gap": float(np.mean(gaps)),
+                    "gap_max": float(np.max(gaps)),
+                    "reference": "exhaustive" if exact else "best_of_restarts",
+                    "states": len(timings[s]),
+                    "n_headings": n,
+                }
+            )
+            if progress is not None:
+                r = rows[-1]
+                progress(
+                    f"crto M={M} {s}: {r['decision_time_s']:.3g} s, gap {r['gap']:.2e} "
+                    f"(vs {r['reference']}, {r['states']} states)"
+                )
+    return {"crto": rows}
+
+
+def _best_of_restarts(args, rng: np.random.Generator):
+    """Reference where exhaustive is infeasible: best of 256 random CD starts and a long GA."""
+    a = optimize_headings(*args, solver="fast", rng=rng, options={"random_starts": 256})
+    b = optimize_headings(
+        *args, solver="evolutionary", rng=rng, options={"population": 200, "generations": 300}
+    )
+    better = (b.violation < a.violation) | ((b.violation == a.violation) & (b.value < a.value))
+    return b if bool(better[0]) else a

@@ -1,0 +1,66 @@
+"""CRTO benchmark output and its plot (Agg backend, assertions on the axes' data)."""
+
+from __future__ import annotations
+
+import matplotlib
+
+matplotlib.use("Agg")
+
+import numpy as np
+import pytest
+
+from aoaswarm.planners.crto.bench import PAPER_TIMES_S, bench_crto
+from aoaswarm.plots.crto import plot_decision_times
+
+
+@pytest.fixture(scope="module")
+def small_bench():
+    # exhaustive only at M = 2 (11^2 = 121 <= max_joint = 200), reference restarts at M = 3
+    return bench_crto(uavs=[2, 3], n_headings=11, states=2, repeats=1, max_joint=200)
+
+
+def test_bench_structure(small_bench):
+    rows = small_bench["crto"]
+    assert set(small_bench) == {"crto"}
+    got = {(r["uavs"], r["solver"]) for r in rows}
+    assert got == {
+        (2, "exhaustive"),
+        (2, "evolutionary"),
+        (2, "fast"),
+        (3, "evolutionary"),
+        (3, "fast"),
+    }
+    for r in rows:
+        assert r["decision_time_s"] > 0.0 and np.isfinite(r["decision_time_s"])
+        assert 0.0 <= r["gap"] <= r["gap_max"]
+        assert r["reference"] == ("exhaustive" if r["uavs"] == 2 else "best_of_restarts")
+    ex = next(r for r in rows if r["solver"] == "exhaustive")
+    assert ex["gap"] == 0.0
+
+
+def test_bench_rejects_unknown_solver():
+    with pytest.raises(ValueError, match=r"`solvers` entries must be among"):
+        bench_crto(uavs=[2], solvers=["simplex"])
+
+
+def test_plot_decision_times(small_bench):
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots()
+    out = plot_decision_times(small_bench, ax=ax)
+    assert out is ax
+    assert ax.get_yscale() == "log"
+    lines = {ln.get_label(): ln for ln in ax.get_lines()}
+    fast = lines["fast (ours)"]
+    np.testing.assert_array_equal(fast.get_xdata(), [2.0, 3.0])
+    want = [r["decision_time_s"] for r in small_bench["crto"] if r["solver"] == "fast"]
+    np.testing.assert_allclose(fast.get_ydata(), want)
+    paper = lines["paper CRTO, i7-6500U"]
+    np.testing.assert_array_equal(paper.get_xdata(), [2.0, 8.0])
+    np.testing.assert_allclose(paper.get_ydata(), [1.28, 29.12])
+    dcag = lines["paper DCAG, i7-6500U"]
+    np.testing.assert_allclose(dcag.get_ydata(), [2.64e-3, 1.65e-2])
+    assert PAPER_TIMES_S["crto"][8] == 29.12
+    plt.close(fig)
+    with pytest.raises(ValueError, match=r"rows need 'uavs'"):
+        plot_decision_times([{"uavs": 2}])

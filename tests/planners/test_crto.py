@@ -350,7 +350,7 @@ def test_planner_accepts_cli_string_options():
         ({"comms_latency_s": "-1"}, r"`comms_latency_s` must be finite and non-negative"),
         ({"n_headings": "3.5"}, r"`n_headings` must be a positive integer"),
         ({"variance_term": "maybe"}, r"`variance_term` must be true or false"),
-        ({"generations": "5"}, r"unknown option 'generations' for solver 'fast'"),
+        ({"generations": "5"}, r"unknown CRTO option 'generations'; valid: objective, "),
     ],
 )
 def test_planner_rejects_bad_options(kwargs, match):

@@ -40,6 +40,16 @@ _SOLVER_OPTIONS = {
     "fast": ("spread_starts", "max_sweeps", "max_rounds", "random_starts"),
 }
 _FLOAT_OPTIONS = ("crossover", "mutation")
+_PLANNER_OPTIONS = (
+    "objective",
+    "criterion",
+    "solver",
+    "n_headings",
+    "compute_delay_s",
+    "comms_latency_s",
+    "max_joint",
+    "variance_term",
+)
 
 
 def _choice(name: str, value, allowed) -> str:
@@ -290,6 +300,12 @@ class CRTOPlanner(Planner):
         self.comms_latency_s = positive_scalar("comms_latency_s", comms_latency_s, allow_zero=True)
         self.max_joint = _int("max_joint", max_joint)
         self.variance_term = _parse_bool("variance_term", variance_term)
+        for key in solver_options:
+            if key not in _SOLVER_OPTIONS[self.solver]:
+                raise ValueError(
+                    f"unknown CRTO option {key!r}; valid: {', '.join(_PLANNER_OPTIONS)}, and for "
+                    f"solver {self.solver!r}: {', '.join(_SOLVER_OPTIONS[self.solver]) or 'none'}"
+                )
         self.solver_options = _solver_options(self.solver, solver_options)
         # the GA draws random numbers: the simulator then calls it once per run with that
         # run's generator, so results do not depend on batching (planners.base)

@@ -129,3 +129,12 @@ def test_sigint_keeps_the_finished_steps(tmp_path):
 
     ref = run_simulation(preset("paper-2uav").with_updates(runs=4, steps=res.steps))
     np.testing.assert_array_equal(ref.positions, res.positions)
+
+
+def test_print_scenario_round_trips(tmp_path, capsys):
+    from aoaswarm.sim import load_scenario, preset
+
+    assert main(["simulate", "--preset", "paper-3uav-wind", "--runs", "7", "--print-scenario"]) == 0
+    path = tmp_path / "s.toml"
+    path.write_text(capsys.readouterr().out)
+    assert load_scenario(path) == preset("paper-3uav-wind").with_updates(runs=7)

@@ -120,3 +120,22 @@ def test_measured_variable_delay(small2):
     dturn = np.diff(res.headings[0, :, 0])
     np.testing.assert_allclose(dturn[:4], 0.0, atol=1e-12)  # decisions 1-4 are 10 steps late
     assert np.any(np.abs(dturn[4:]) > 0)  # decision 5 onward applies at once
+
+
+class _Slow(_Central):
+    measured_delay = True
+
+    def plan(self, view, context, rng):
+        import time
+
+        time.sleep(0.25)
+        return super().plan(view, context, rng)
+
+
+def test_measured_compute_time_delays_the_decision(small2):
+    # 0.25 s of compute per decision with T = 0.1 s: d = ceil(0.25.. / 0.1) >= 3 steps
+    sc = small2.with_updates(steps=6, runs=1, **{"swarm.dt": 0.1})
+    res = run_simulation(sc, planner=_Slow(0.0))
+    dturn = np.diff(res.headings[0, :, 0])
+    np.testing.assert_allclose(dturn[:3], 0.0, atol=1e-12)
+    assert res.decision_time_s >= 0.25

@@ -53,6 +53,11 @@ def register(subparsers) -> None:
     )
     p.add_argument("--out", default="out/simulate", help="output folder (default out/simulate)")
     p.add_argument("--no-plots", action="store_true", help="write results only")
+    p.add_argument(
+        "--print-scenario",
+        action="store_true",
+        help="print the scenario as TOML (a starting point for your own file) and exit",
+    )
     p.add_argument("--workers", type=int, default=1, help="worker processes (scale-out)")
     p.add_argument("--scheduler", help="address of a Dask scheduler (scale-out)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
@@ -108,6 +113,9 @@ def run(args) -> int:
             "--workers/--scheduler: parallel simulation is not available yet (use --workers 1)"
         )
     sc = load(args)
+    if args.print_scenario:
+        sys.stdout.write(sc.to_toml())
+        return 0
     options = _pairs(args.planner_option, option="--planner-option")
     out = Path(args.out)
     results = out / "results.nc"

@@ -16,7 +16,9 @@ and against the truth. A requested turn beyond ``u_max`` is clipped (and recorde
 
 **Central decisions.** For a planner with ``centralized = True`` the decision computed from
 the view at ``t`` is applied at ``t + d``, ``d = ceil(decision_delay(context) / T)``
-(``decision_delay`` is asked after every decision, so it may report measured compute time).
+(``decision_delay`` is asked after every decision, so it may report measured compute time;
+a planner with ``measured_delay = True`` also gets the measured wall time of that decision,
+per swarm, added).
 Until then each UAV keeps flying toward its last received command, turning at most
 ``u_max`` per step (before the first command: straight on). A command lost by the comms
 model leaves the UAV on its previous command. The transport time of commands is part of
@@ -444,6 +446,8 @@ class _Loop:
                 # -- actuate ----------------------------------------------------------
                 if pl.centralized:
                     delay = float(pl.decision_delay(ctx))
+                    if getattr(pl, "measured_delay", False):
+                        delay += wall[t] / B
                     d = math.ceil(delay / sc.swarm.dt - 1e-9) if delay > 0 else 0
                     ok_cmd = np.ones((B, M), bool) if cmd_ok is None else cmd_ok
                     pending.append((t + d, t, u_req, ok_cmd))

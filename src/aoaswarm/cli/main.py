@@ -19,7 +19,8 @@ COMMAND_MODULES = (
     "aoaswarm.cli.simulate",  # simulate
     "aoaswarm.cli.learning_cmds",  # dataset, train
     "aoaswarm.cli.bench",  # bench
-    "aoaswarm.cli.reproduce",  # reproduce, demo
+    "aoaswarm.cli.reproduce",  # reproduce
+    "aoaswarm.cli.demo",  # demo
 )
 
 

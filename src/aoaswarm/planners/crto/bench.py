@@ -4,7 +4,9 @@ For each M, seeded paper-like swarm states (UAVs 5-15 km from the estimate, a fe
 metres to a few kilometres apart, random headings) are solved one state at a time, as a
 central node would, by each solver. Reported per (M, solver):
 
-- ``decision_time_s``: median wall time of one single-swarm decision;
+- ``decision_time_s``: median over the states of the wall time of one single-swarm
+  decision (each the fastest of ``repeats`` tries, which discounts other load on a shared
+  machine);
 - ``gap``: mean relative criterion excess :math:`f/f^\star - 1` over the reference
   :math:`f^\star`, the exhaustive optimum where :math:`n^M` is within ``max_joint``, else the
   best of the fast solver with many random restarts and a long GA run (``reference``
@@ -67,7 +69,7 @@ def _time_one(fn, repeats: int) -> tuple[float, object]:
         t0 = time.perf_counter()
         out = fn()
         times.append(time.perf_counter() - t0)
-    return float(np.median(times)), out
+    return float(np.min(times)), out
 
 
 def _relative_gap(sol, ref) -> np.ndarray:
@@ -102,7 +104,7 @@ def bench_crto(
     states, exhaustive_states : int
         States per M (fewer for the exhaustive solver, which also sets the reference).
     repeats : int
-        Timed repetitions of each single-state decision (the median is kept).
+        Timed repetitions of each single-state decision (the fastest is kept).
     max_joint : int
         Largest :math:`n^M` enumerated.
     seed : int

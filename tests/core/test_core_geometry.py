@@ -174,8 +174,16 @@ def test_figs_2_and_3_maxima():
         assert abs(abs(a - b) % np.pi - np.pi / 2) < 1e-12
     s3 = geometry.det_surface(3)
     assert s3.max_det == 9.0 and s3.det.max() == pytest.approx(9.0, rel=1e-12)
-    paper_pairs = {(60, 120), (60, 300), (120, 60), (120, 240), (240, 120), (240, 300),
-                   (300, 60), (300, 240)}  # fmt: skip
+    paper_pairs = {
+        (60, 120),
+        (60, 300),
+        (120, 60),
+        (120, 240),
+        (240, 120),
+        (240, 300),
+        (300, 60),
+        (300, 240),
+    }
     found = {tuple(round(float(v)) for v in np.degrees(p)) for p in s3.maxima}
     assert found == paper_pairs
     c, d = np.full(3, 2.0), np.full(3, 1.0)

@@ -61,8 +61,9 @@ def test_det_functions_take_ax_and_return_it():
 
 
 def test_crlb_map_data_matches_fisher():
-    data = plots.crlb_map_data(UAVS, NOISE, extent=(-15e3, 5e3, -1e4, 1e4), resolution=41,
-                               samples=50)  # fmt: skip
+    data = plots.crlb_map_data(
+        UAVS, NOISE, extent=(-15e3, 5e3, -1e4, 1e4), resolution=41, samples=50
+    )
     assert data.bound.shape == (data.y.size, data.x.size) == (41, 41)
     rng = np.random.default_rng(0)
     for k, ll in zip(rng.integers(0, 41, 10), rng.integers(0, 41, 10), strict=True):
@@ -79,12 +80,20 @@ def test_crlb_map_grid_point_on_a_sensor_is_inf_not_an_error():
 
 def test_plot_crlb_map_axes_data():
     fig, ax = plt.subplots()
-    out = plots.plot_crlb_map(UAVS, NOISE, extent=(-15e3, 5e3, -1e4, 1e4), resolution=31,
-                              samples=50, emitter=(0.0, 0.0), ax=ax)  # fmt: skip
+    out = plots.plot_crlb_map(
+        UAVS,
+        NOISE,
+        extent=(-15e3, 5e3, -1e4, 1e4),
+        resolution=31,
+        samples=50,
+        emitter=(0.0, 0.0),
+        ax=ax,
+    )
     assert out is ax
     (mesh,) = ax.collections
-    data = plots.crlb_map_data(UAVS, NOISE, extent=(-15e3, 5e3, -1e4, 1e4), resolution=31,
-                               samples=50)  # fmt: skip
+    data = plots.crlb_map_data(
+        UAVS, NOISE, extent=(-15e3, 5e3, -1e4, 1e4), resolution=31, samples=50
+    )
     np.testing.assert_allclose(np.asarray(mesh.get_array()).reshape(data.bound.shape), data.bound)
     assert isinstance(mesh.norm, LogNorm)
     assert mesh.norm.vmin == pytest.approx(data.bound.min())

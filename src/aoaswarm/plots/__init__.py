@@ -4,7 +4,7 @@ Importing this package does not import matplotlib; the first plot call does.
 """
 
 from .geometry import det_contour, det_figure, det_surface_3d
-from .maps import CrlbMap, crlb_map_data, plot_crlb_map
+from .maps import CrlbMap, crlb_map_data, draw_crlb_map, plot_crlb_map
 
 __all__ = [
     "CrlbMap",
@@ -12,5 +12,6 @@ __all__ = [
     "det_contour",
     "det_figure",
     "det_surface_3d",
+    "draw_crlb_map",
     "plot_crlb_map",
 ]

@@ -94,27 +94,8 @@ def crlb_map_data(
     )
 
 
-def plot_crlb_map(
-    sensors,
-    noise,
-    *,
-    extent=None,
-    resolution=200,
-    samples=1,
-    variance_term=True,
-    emitter=None,
-    ax=None,
-    cmap="viridis",
-    colorbar=True,
-):
-    r"""Map of :math:`\sqrt{\operatorname{tr} J^{-1}}` [m] on a log colour scale, sensors marked.
-
-    Parameters are those of :func:`crlb_map_data`, plus
-
-    emitter : array_like, shape (2,), optional
-        A true emitter position to mark.
-    ax : matplotlib.axes.Axes, optional
-    colorbar : bool
+def draw_crlb_map(data: CrlbMap, *, emitter=None, ax=None, cmap="viridis", colorbar=True):
+    r"""Draw a computed :class:`CrlbMap`: log colour scale, sensors ``^``, emitter ``*``.
 
     Returns
     -------
@@ -122,14 +103,8 @@ def plot_crlb_map(
     """
     from matplotlib.colors import LogNorm
 
-    data = crlb_map_data(
-        sensors,
-        noise,
-        extent=extent,
-        resolution=resolution,
-        samples=samples,
-        variance_term=variance_term,
-    )
+    if not isinstance(data, CrlbMap):
+        raise ValueError(f"`data` must be a CrlbMap, got {type(data).__name__}")
     if ax is None:
         import matplotlib.pyplot as plt
 
@@ -162,3 +137,40 @@ def plot_crlb_map(
     ax.set_title(f"CRLB map, M = {len(data.sensors)}, N = {data.samples}")
     ax.legend(loc="upper right", fontsize="small")
     return ax
+
+
+def plot_crlb_map(
+    sensors,
+    noise,
+    *,
+    extent=None,
+    resolution=200,
+    samples=1,
+    variance_term=True,
+    emitter=None,
+    ax=None,
+    cmap="viridis",
+    colorbar=True,
+):
+    r"""Map of :math:`\sqrt{\operatorname{tr} J^{-1}}` [m] on a log colour scale, sensors marked.
+
+    Parameters are those of :func:`crlb_map_data`, plus
+
+    emitter : array_like, shape (2,), optional
+        A true emitter position to mark.
+    ax : matplotlib.axes.Axes, optional
+    colorbar : bool
+
+    Returns
+    -------
+    matplotlib.axes.Axes
+    """
+    data = crlb_map_data(
+        sensors,
+        noise,
+        extent=extent,
+        resolution=resolution,
+        samples=samples,
+        variance_term=variance_term,
+    )
+    return draw_crlb_map(data, emitter=emitter, ax=ax, cmap=cmap, colorbar=colorbar)

@@ -8,7 +8,7 @@
 """
 
 from .base import EstimateResult, FilterState, RecursiveEstimator
-from .ekf import EKF, FLAG_ON_SENSOR, PLKF, KalmanState, nees
+from .ekf import EKF, FLAG_NOT_PD, FLAG_ON_SENSOR, PLKF, KalmanState, nees
 from .initial import initial_estimate
 from .measurement import Measurement, measure
 from .ml import ml
@@ -16,6 +16,7 @@ from .pseudolinear import bc_ple, ple, wiv
 
 __all__ = [
     "EKF",
+    "FLAG_NOT_PD",
     "FLAG_ON_SENSOR",
     "PLKF",
     "EstimateResult",

@@ -42,6 +42,9 @@ MOTIONS = ("static", "cv")
 #: bit of :attr:`KalmanState.flags`: a bearing was skipped because the estimate was within
 #: ``min_range`` of its sensor (the bearing and its Jacobian are undefined there)
 FLAG_ON_SENSOR = 1
+#: bit of :attr:`KalmanState.flags`: the posterior covariance lost positive definiteness to
+#: rounding (dynamic range beyond float64, e.g. a 1e10 m^2 prior against microradian noise)
+FLAG_NOT_PD = 2
 
 
 @dataclass(frozen=True)
@@ -51,7 +54,7 @@ class KalmanState(FilterState):
     Attributes
     ----------
     flags : ndarray of int, shape (B,)
-        Bit field accumulated over updates (:data:`FLAG_ON_SENSOR`).
+        Bit field accumulated over updates (:data:`FLAG_ON_SENSOR`, :data:`FLAG_NOT_PD`).
     """
 
     flags: np.ndarray | None = None
@@ -153,7 +156,9 @@ class _KalmanFilter(RecursiveEstimator):
         -------
         KalmanState
             Posterior; runs where a bearing was skipped because the estimate was on the
-            sensor carry :data:`FLAG_ON_SENSOR` in ``flags``. Never NaN for finite input.
+            sensor carry :data:`FLAG_ON_SENSOR` in ``flags``, runs whose covariance lost
+            positive definiteness to rounding :data:`FLAG_NOT_PD`. Never NaN for finite
+            input.
         """
         check_noise(noise)
         n = positive_int("samples", samples)
@@ -180,6 +185,7 @@ class _KalmanFilter(RecursiveEstimator):
             Pt = 0.5 * (Pt + Pt.transpose(1, 0, 2))
         x = np.ascontiguousarray(xt.T)
         P = np.ascontiguousarray(np.moveaxis(Pt, -1, 0))
+        flags = flags | np.where(_not_pd(P), FLAG_NOT_PD, 0)
         return KalmanState(x=x, P=P, flags=flags)
 
     # ------------------------------------------------------------------ internals
@@ -201,6 +207,17 @@ class _KalmanFilter(RecursiveEstimator):
     def _linearize(self, x, s, cz, sz, noise, n):  # pragma: no cover - interface
         """``x (n, B)``, sensor ``s (B, 2)`` -> ``h0, h1, nu, R, ok``, each ``(B,)``."""
         raise NotImplementedError
+
+
+def _not_pd(P):
+    """Rows of ``P (B, n, n)`` (symmetric) that are not numerically positive definite."""
+    if P.shape[-1] == 2:
+        return ~((P[:, 0, 0] > 0) & (P[:, 0, 0] * P[:, 1, 1] - P[:, 0, 1] ** 2 > 0))
+    try:
+        np.linalg.cholesky(P)
+        return np.zeros(P.shape[0], dtype=bool)
+    except np.linalg.LinAlgError:
+        return ~(np.linalg.eigvalsh(P)[:, 0] > 0)
 
 
 def _check_measurements(sensors, bearings, mask, B):

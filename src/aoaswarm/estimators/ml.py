@@ -29,9 +29,11 @@ variance_term=True)`` asymptotically.
 
 Both solvers iterate :math:`x \leftarrow x + (F + \lambda\,\mathrm{diag} F)^{-1} g` with
 :math:`F` the Fisher information at :math:`x` and :math:`g` the (negative) gradient; a step
-is accepted only if it lowers the objective (else :math:`\lambda` grows tenfold), so a poor
-start cannot diverge. Convergence: Newton decrement :math:`\sqrt{g^TF^{-1}g}` (the undamped
-step in standard deviations) below ``tol``.
+is accepted only if it lowers the objective (else :math:`\lambda` grows tenfold) and no
+step exceeds half the mean range to the sensors (trust region), so a poor start cannot
+diverge; starts within 1 m of a sensor are first moved off it, onto that sensor's measured
+bearing ray. Convergence: Newton decrement :math:`\sqrt{g^TF^{-1}g}` (the undamped step in
+standard deviations) below ``tol``.
 """
 
 from __future__ import annotations
@@ -64,6 +66,8 @@ _LAMBDA0, _LAMBDA_MIN, _LAMBDA_MAX = 1e-3, 1e-12, 1e16
 #: steps shorter than this (in standard deviations) are accepted without a cost decrease
 #: (the objective cannot resolve them in floating point; Gauss-Newton is exact there)
 _TINY_STEP = 1e-4
+#: longest step, as a fraction of the mean range from the iterate to the sensors
+_STEP_RATIO = 0.5
 
 
 class _Problem:
@@ -113,6 +117,10 @@ class _Problem:
         q = self.n * e * e + self.scatter
         return (0.5 * q / var + 0.5 * self.n * np.log(var)).sum(-1)
 
+    def mean_range(self, x):
+        _, _, r2, _ = offsets(x, self.s)
+        return np.maximum(np.sqrt(r2).mean(-1), 1.0)
+
     def information(self, x):
         return self.linearize(x)[2]
 
@@ -160,6 +168,14 @@ def ml(
         where singular). ``status``: 0 converged, 1 iteration limit, 2 singular
         information (collinear geometry, one sensor) — ``x`` is then the last finite
         iterate, never NaN.
+
+    Notes
+    -----
+    The ``"full"`` likelihood has spurious local minima far beyond the sensors, where
+    :math:`\sigma(r)` is so large (about a radian) that the bearings carry no information;
+    a local search started there stays there. The default start (the better of BC-PLE and
+    the moment start) avoids them in every geometry tested; a user ``x0`` should be within
+    a few standard deviations of the emitter (e.g. the previous estimate).
     """
     noise = check_noise(noise)
     n = check_samples(samples)
@@ -180,6 +196,7 @@ def ml(
             x = _better_start(prob, x)
     else:
         x = check_point("x0", x0, batch)
+    x = _off_sensors(prob, x)
     x, status, n_iter = _solve(prob, x, max_iter, tol)
     a, b, c = prob.information(x)
     J = sym(a, b, c)
@@ -224,6 +241,23 @@ def _better_start(prob: _Problem, x):
     return np.where(use[:, None], xm, x)
 
 
+def _off_sensors(prob: _Problem, x):
+    """Move starts lying within 1 m of a sensor onto that sensor's measured bearing ray, at
+    1 % of the sensors' mean distance (>= 1 m): on the sensor the bearing is undefined and
+    the objective is singular, a point no local search could leave."""
+    _, _, r2, _ = offsets(x, prob.s)
+    near = r2 < 1.0
+    if not near.any():
+        return x
+    x = x.copy()
+    for b in np.flatnonzero(near.any(axis=1)):
+        j = int(np.argmin(r2[b]))
+        sj = prob.s[b, j]
+        rho = max(1.0, 0.01 * float(np.linalg.norm(prob.s[b] - sj, axis=-1).mean()))
+        x[b] = sj + rho * np.array([prob.cz[b, j], prob.sz[b, j]])
+    return x
+
+
 def _solve(prob: _Problem, x, max_iter: int, tol: float):
     B = x.shape[0]
     x = x.copy()
@@ -246,7 +280,13 @@ def _solve(prob: _Problem, x, max_iter: int, tol: float):
         # damped step (Marquardt scaling); singular rows are inactive, their step is unused
         da, dc = a * (1.0 + lam), c * (1.0 + lam)
         sx, sy, _ = solve_sym(da, b, dc, gx, gy)
-        xt = x + np.stack([sx, sy], axis=-1)
+        step = np.stack([sx, sy], axis=-1)
+        # trust region: no step longer than the mean range from x to the sensors, so a
+        # start behind the sensors cannot be thrown towards infinity by one linearization
+        length = np.hypot(sx, sy)
+        limit = _STEP_RATIO * prob.mean_range(x)
+        step *= np.minimum(1.0, limit / np.maximum(length, 1e-300))[:, None]
+        xt = x + step
         ct = prob.cost(xt, w)
         tiny = dec2 < _TINY_STEP * _TINY_STEP
         accept = active & np.isfinite(ct) & ((ct < cost) | tiny)

@@ -66,6 +66,14 @@ def test_chunks_merge_to_the_whole(small3):
         merge_results([parts[0], simulate_runs(sc.with_updates(seed=1), [0])])
 
 
+def test_simulate_chunk_spec_is_simulate_runs(small3):
+    from aoaswarm.sim import simulate_chunk
+
+    sc = small3.with_updates(NOISY)
+    spec = {"scenario": sc.to_json(), "runs": [1, 3], "planner": "straight"}
+    _same(simulate_chunk(spec), simulate_runs(sc, [1, 3]))
+
+
 def test_steps_prefix_property(small2):
     # the first K steps of a longer simulation are the K-step simulation
     short = run_simulation(small2.with_updates(steps=5))

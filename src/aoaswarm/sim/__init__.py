@@ -13,6 +13,7 @@ from .engine import (
     resolve_planner,
     run_seed,
     run_simulation,
+    simulate_chunk,
     simulate_runs,
 )
 from .presets import PRESETS, preset
@@ -34,6 +35,7 @@ __all__ = [
     "resolve_planner",
     "run_seed",
     "run_simulation",
+    "simulate_chunk",
     "simulate_runs",
     "validate_scenario",
 ]

@@ -242,6 +242,25 @@ def simulate_runs(
     return _Loop(scenario, pl, run_idx, seed).run(progress)
 
 
+def simulate_chunk(spec: dict) -> SimulationResult:
+    """One chunk of runs from a picklable ``spec`` (for :func:`aoaswarm.parallel.run_chunks`).
+
+    ``spec``: ``{"scenario": Scenario or its JSON, "runs": [indices], "planner": name or None,
+    "planner_options": dict or None}``. Equal to ``simulate_runs`` on the same arguments.
+    """
+    from .scenario import scenario_from_json
+
+    sc = spec["scenario"]
+    if isinstance(sc, str):
+        sc = scenario_from_json(sc)
+    return simulate_runs(
+        sc,
+        spec["runs"],
+        planner=spec.get("planner"),
+        planner_options=spec.get("planner_options"),
+    )
+
+
 class _Loop:
     def __init__(self, sc: Scenario, planner: Planner, runs: np.ndarray, seed: int):
         self.sc, self.planner, self.runs, self.seed = sc, planner, runs, seed

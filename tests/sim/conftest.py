@@ -10,11 +10,16 @@ matplotlib.use("Agg")
 def small2():
     from aoaswarm.sim import preset
 
-    return preset("paper-2uav").with_updates(runs=6, steps=12, seed=11)
+    # the fast EKF (the presets use the paper's ML, whose cost grows with the history)
+    return preset("paper-2uav").with_updates(
+        {"runs": 6, "steps": 12, "seed": 11, "estimator.kind": "ekf"}
+    )
 
 
 @pytest.fixture
 def small3():
     from aoaswarm.sim import preset
 
-    return preset("paper-3uav").with_updates(runs=6, steps=12, seed=12)
+    return preset("paper-3uav").with_updates(
+        {"runs": 6, "steps": 12, "seed": 12, "estimator.kind": "ekf"}
+    )

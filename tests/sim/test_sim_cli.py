@@ -100,6 +100,7 @@ def test_sigint_keeps_the_finished_steps(tmp_path):
     out = tmp_path / "sig"
     cmd = [sys.executable, "-m", "aoaswarm.cli.main", "simulate", "--preset", "paper-2uav"]
     cmd += ["--runs", "4", "--steps", "20000", "--out", str(out), "--no-plots"]
+    cmd += ["--set", "estimator.kind=ekf"]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     buf = bytearray()
 
@@ -127,7 +128,8 @@ def test_sigint_keeps_the_finished_steps(tmp_path):
     # the kept steps are those of an uninterrupted run
     from aoaswarm.sim import preset, run_simulation
 
-    ref = run_simulation(preset("paper-2uav").with_updates(runs=4, steps=res.steps))
+    sc = preset("paper-2uav").with_updates({"runs": 4, "estimator.kind": "ekf"})
+    ref = run_simulation(sc.with_updates(steps=res.steps))
     np.testing.assert_array_equal(ref.positions, res.positions)
 
 

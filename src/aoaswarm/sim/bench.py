@@ -39,7 +39,7 @@ def bench_sim(
     if uavs not in (2, 3):
         raise ValueError(f"`uavs` must be 2 or 3 (the paper's start positions), got {uavs}")
     sc = preset("paper-3uav" if uavs == 3 else "paper-2uav").with_updates(
-        runs=runs, steps=steps, seed=seed
+        {"runs": runs, "steps": steps, "seed": seed, "estimator.kind": "ekf"}
     )
     rss0 = _peak_rss_mb()
     t0 = time.perf_counter()

@@ -5,10 +5,17 @@ emitter at (0, 0) with F = I, UAVs at (-9600, -5000), (-10000, -5000), (-10000, 
 headings pi/2, v0 = 100 m/s, u_max = 15 deg, 1000 Monte Carlo runs; wind psi = pi/4,
 v_bar = 20 m/s, kappa = 10.
 
+The estimator is the paper's maximum likelihood (sec. IV: "maximum likelihood (ML)
+estimator [4]"), on all bearings so far, started from the first step's bearings. (The generic
+:class:`~aoaswarm.sim.Scenario` default is the cheaper EKF; from the paper's start -- a
+400 m baseline at 11 km -- it diverges to errors of hundreds of km in about a quarter to
+two fifths of the runs, with the straight-line planner and CRTO alike, while the ML estimate
+reaches the CRLB bound. Its cost grows with the history: about 15-25 s per 100 runs x 200
+steps on one core.)
+
 Ours (the paper is silent): SNR0 = 10, r0 = 1000 m, T = 1 s, c_h = 20 km, 31 candidate
-headings per UAV, 200 steps, seed 2019, an EKF initialized from the first step's bearings,
-perfect comms (no latency, no loss, range limit c_h), Dryden scale length L = 533 m and
-airspeed V = v0 = 100 m/s.
+headings per UAV, 200 steps, seed 2019, perfect comms (no latency, no loss, range limit c_h),
+Dryden scale length L = 533 m and airspeed V = v0 = 100 m/s.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ _BASE = {
     "noise": {"a": 0.01, "samples": 50},
     "constraints": {"r_low": 1000.0, "r_high": 20000.0, "c_low": 200.0},
     "emitter": {"position": [0.0, 0.0], "motion": "static"},
+    "estimator": {"kind": "ml", "prior": "bearings"},
     "runs": 1000,
 }
 

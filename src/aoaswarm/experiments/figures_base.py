@@ -1,0 +1,323 @@
+"""The framework of the figure tasks: settings and profiles, claims and records, the run context.
+
+A figure task is a function ``task(run: Run) -> list[Record]``. :class:`Run` hands it the
+:class:`Settings` and lazily computed, shared results (simulations, datasets, trained
+networks); a :class:`Record` per panel holds its files, the paper's caption and the
+:class:`Claim` rows (the paper's statement beside our measured value).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..core._validate import positive_int
+
+# -- settings ---------------------------------------------------------------------------------
+
+#: per profile: Monte Carlo runs, steps (None = scenario's), training set size, checkpoints
+#: (generations), timing swarm sizes and repeats, estimator Monte Carlo runs, map grid,
+#: states for the solver comparison
+PROFILES: dict[str, dict] = {
+    "full": {
+        "runs": 1000,
+        "steps": None,
+        "dataset_samples": 20000,
+        "checkpoints": (0, 100, 1000, 10000),
+        "timing_uavs": (2, 3, 4, 5, 6, 7, 8),
+        "timing_repeats": 20,
+        "efficiency_runs": 2000,
+        "map_points": 161,
+        "solver_states": 500,
+        "paper_mode_generations": 1000,
+    },
+    "quick": {
+        "runs": 100,
+        "steps": None,
+        "dataset_samples": 2000,
+        "checkpoints": (0, 100, 1000),
+        "timing_uavs": (2, 3, 4, 5, 6, 7, 8),
+        "timing_repeats": 7,
+        "efficiency_runs": 500,
+        "map_points": 101,
+        "solver_states": 100,
+        "paper_mode_generations": 300,
+    },
+    "tiny": {
+        "runs": 4,
+        "steps": 40,
+        "dataset_samples": 200,
+        "checkpoints": (0, 2, 5),
+        "timing_uavs": (2, 3, 5),
+        "timing_repeats": 2,
+        "efficiency_runs": 40,
+        "map_points": 21,
+        "solver_states": 6,
+        "paper_mode_generations": 3,
+    },
+}
+
+
+@dataclass(frozen=True)
+class Settings:
+    """What one :func:`reproduce` call does (see :data:`PROFILES`).
+
+    Attributes
+    ----------
+    profile : {"full", "quick", "tiny"}
+    runs : int
+        Monte Carlo runs of every closed-loop figure (paper: 1000).
+    steps : int or None
+        Decisions per run; None keeps each scenario's (200).
+    seed : int
+        Root seed of everything random (simulations, datasets, training, estimator runs).
+    workers, scheduler
+        Scale-out of the simulations and the dataset (:func:`aoaswarm.parallel.run_chunks`).
+    dataset_samples : int
+        Configurations of the DCAG training set (M = 2) of Table 1 and Figs. 10-11.
+    checkpoints : tuple of int
+        Training generations whose networks fly in Fig. 11 (the last is the training length).
+    optimizer : {"adam", "cmaes"}
+        Training of the main (improved-mode) network of Figs. 10-11.
+    overrides : tuple of (str, value)
+        Scenario fields changed for every closed-loop figure (``--set wind.gain=5``).
+    only : tuple of str, optional
+        Run only these tasks (keys of :data:`FIGURES`).
+    """
+
+    profile: str = "quick"
+    runs: int = 100
+    steps: int | None = None
+    seed: int = 2019
+    workers: int = 1
+    scheduler: str | None = None
+    dataset_samples: int = 2000
+    checkpoints: tuple[int, ...] = (0, 100, 1000)
+    optimizer: str = "adam"
+    timing_uavs: tuple[int, ...] = (2, 3, 4, 5, 6, 7, 8)
+    timing_repeats: int = 7
+    efficiency_runs: int = 500
+    map_points: int = 101
+    solver_states: int = 100
+    paper_mode_generations: int = 300
+    overrides: tuple[tuple[str, object], ...] = ()
+    only: tuple[str, ...] | None = None
+
+    def __post_init__(self):
+        if self.profile not in PROFILES:
+            raise ValueError(f"`profile` must be one of {tuple(PROFILES)}, got {self.profile!r}")
+        for name in ("runs", "dataset_samples", "timing_repeats", "efficiency_runs", "workers"):
+            object.__setattr__(self, name, positive_int(name, getattr(self, name)))
+        if self.steps is not None:
+            object.__setattr__(self, "steps", positive_int("steps", self.steps))
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"`seed` must be a non-negative integer, got {self.seed!r}")
+        if self.optimizer not in ("adam", "cmaes"):
+            raise ValueError(f"`optimizer` must be 'adam' or 'cmaes', got {self.optimizer!r}")
+        cps = tuple(sorted({int(c) for c in self.checkpoints}))
+        if not cps or cps[0] < 0:
+            raise ValueError(f"`checkpoints` must be non-negative generations, got {cps}")
+        object.__setattr__(self, "checkpoints", cps)
+        if self.map_points < 5 or self.solver_states < 1:
+            raise ValueError("`map_points` must be >= 5 and `solver_states` >= 1")
+        if any(m < 2 for m in self.timing_uavs):
+            raise ValueError(f"`timing_uavs` must be >= 2, got {self.timing_uavs}")
+        if self.only is not None:
+            from .reproduce import FIGURES
+
+            unknown = sorted(set(self.only) - set(FIGURES))
+            if unknown:
+                raise ValueError(
+                    f"`only`: unknown task(s) {', '.join(unknown)}; valid: {', '.join(FIGURES)}"
+                )
+        if self.workers > 1 and self.scheduler:
+            raise ValueError("`workers` and `scheduler` are exclusive: give one of them")
+
+    @property
+    def generations(self) -> int:
+        """Training length: the last checkpoint."""
+        return self.checkpoints[-1]
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["overrides"] = [[k, v] for k, v in self.overrides]
+        return d
+
+
+def settings_for(profile: str = "quick", **changes) -> Settings:
+    """Settings of a profile, with some fields changed (``runs=50``, ``seed=1``...)."""
+    if profile not in PROFILES:
+        raise ValueError(f"`profile` must be one of {tuple(PROFILES)}, got {profile!r}")
+    base = {**PROFILES[profile], "profile": profile}
+    base.update({k: v for k, v in changes.items() if v is not None})
+    return Settings(**base)
+
+
+# -- records ----------------------------------------------------------------------------------
+VERDICTS = ("agrees", "differs", "partly", "info")
+
+
+@dataclass
+class Claim:
+    """One paper statement and what we measured.
+
+    ``verdict``: ``"agrees"`` (within the stated tolerance), ``"differs"``, ``"partly"`` or
+    ``"info"`` (no comparable number in the paper). ``value`` holds the raw measurement.
+    """
+
+    what: str
+    paper: str
+    ours: str
+    verdict: str = "info"
+    value: object = None
+
+    def __post_init__(self):
+        if self.verdict not in VERDICTS:
+            raise ValueError(f"`verdict` must be one of {VERDICTS}, got {self.verdict!r}")
+
+
+@dataclass
+class Record:
+    """One figure panel or table: files, the paper's caption, claims, parameters, notes."""
+
+    key: str
+    title: str
+    caption: str
+    image: str | None = None
+    data: str | None = None
+    claims: list[Claim] = field(default_factory=list)
+    params: dict = field(default_factory=dict)
+    notes: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+    group: str = "paper"
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["claims"] = [asdict(c) for c in self.claims]
+        return d
+
+
+def verdict(ok: bool | None, partly: bool = False) -> str:
+    """``"agrees"`` / ``"differs"`` (``"partly"`` when ``partly``; ``"info"`` for None)."""
+    if ok is None:
+        return "info"
+    if ok:
+        return "agrees"
+    return "partly" if partly else "differs"
+
+
+# -- the run context --------------------------------------------------------------------------
+class Run:
+    """State shared by the figure tasks of one :func:`reproduce` call (lazy caches).
+
+    Simulations, training sets and trained networks are computed on first use and reused by
+    later figures (Fig. 14 reuses Fig. 13's no-wind DCAG runs, Fig. 11 the checkpoints of
+    Fig. 10, ...).
+    """
+
+    def __init__(self, settings: Settings, out: Path, *, progress: bool = True):
+        self.settings = settings
+        self.out = Path(out)
+        self.progress = progress
+        self._sims: dict = {}
+        self._cache: dict = {}
+        self.used_scenarios: dict[str, object] = {}
+
+    # -- messages ----------------------------------------------------------------------------
+    def log(self, text: str) -> None:
+        if self.progress:
+            sys.stderr.write(f"[reproduce] {text}\n")
+            sys.stderr.flush()
+
+    # -- files -------------------------------------------------------------------------------
+    def path(self, name: str) -> Path:
+        p = self.out / name
+        p.parent.mkdir(parents=True, exist_ok=True)
+        return p
+
+    def cached(self, key, make: Callable):
+        """``make()`` once per key for this run."""
+        if key not in self._cache:
+            self._cache[key] = make()
+        return self._cache[key]
+
+    # -- scenarios and simulations -----------------------------------------------------------
+    def scenario(self, name: str, **changes):
+        """Preset ``name`` with this run's runs/steps/seed and ``--set`` overrides."""
+        from ..sim import preset
+
+        s = self.settings
+        sc = preset(name)
+        upd = dict(s.overrides)
+        upd.update({"runs": s.runs, "seed": s.seed})
+        if s.steps is not None:
+            upd["steps"] = s.steps
+        upd.update(changes)
+        sc = sc.with_updates(upd)
+        self.used_scenarios.setdefault(name, sc)
+        return sc
+
+    def simulate(self, scenario, planner: str, options: dict | None = None, *, label: str = ""):
+        """Closed-loop Monte Carlo of ``scenario`` with a planner given by name (cached).
+
+        Serial in this process, or in chunks of runs on Dask workers
+        (:func:`aoaswarm.parallel.run_chunks`) when ``workers > 1`` or a scheduler is set;
+        the chunks are merged with :func:`aoaswarm.sim.merge_results` (identical numbers).
+        """
+        opts = dict(options or {})
+        key = (scenario.to_json(), planner, json.dumps(opts, sort_keys=True, default=str))
+        if key in self._sims:
+            return self._sims[key]
+        s = self.settings
+        t0 = time.perf_counter()
+        self.log(
+            f"  simulate {label or planner}: {scenario.name}, {scenario.runs} runs x "
+            f"{scenario.steps} steps"
+        )
+        if s.workers == 1 and not s.scheduler:
+            from ..sim import simulate_runs
+
+            res = simulate_runs(
+                scenario,
+                np.arange(scenario.runs),
+                planner=planner,
+                planner_options=opts or None,
+                progress=self.progress,
+            )
+        else:
+            from ..parallel import run_chunks, split_runs
+            from ..sim import merge_results, simulate_chunk
+
+            n_chunks = max(1, min(scenario.runs, 4 * max(s.workers, 2)))
+            size = math.ceil(scenario.runs / n_chunks)
+            chunks = [
+                {
+                    "scenario": scenario.to_json(),
+                    "runs": list(r),
+                    "planner": planner,
+                    "planner_options": opts or None,
+                }
+                for r in split_runs(scenario.runs, size)
+            ]
+            parts = run_chunks(
+                simulate_chunk,
+                chunks,
+                workers=s.workers,
+                scheduler=s.scheduler,
+                progress=self.progress,
+                desc=f"simulate {label or planner}",
+                seed=scenario.seed,
+            )
+            res = merge_results(parts)
+        if res.interrupted:
+            raise KeyboardInterrupt
+        self.log(f"  ... {label or planner} done in {time.perf_counter() - t0:.1f} s")
+        self._sims[key] = res
+        return res

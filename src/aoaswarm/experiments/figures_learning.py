@@ -1,0 +1,453 @@
+"""DCAG figures: Table 1 (training rows), Fig. 10 (deviation per generation), Fig. 11 (closed
+loop with the networks of 0/100/1000/10000 generations), and the trained networks the other
+closed-loop figures fly.
+
+Datasets come from :func:`aoaswarm.learning.generate_chunk` (in chunks through
+:func:`aoaswarm.parallel.run_chunks`), training from :func:`aoaswarm.learning.train.train`,
+the closed loop from :class:`aoaswarm.planners.dcag.DCAGPlanner` in the simulator.
+"""
+
+from __future__ import annotations
+
+import functools
+from pathlib import Path
+
+import numpy as np
+
+from .figures_base import Claim, Record, verdict
+from .figures_common import (
+    figure,
+    fmt,
+    median_error,
+    median_run,
+    paths_csv,
+    save_png,
+    write_csv,
+)
+
+#: the paper's Table 1 (UAV 1 | UAV 2: r, phi[-pi,pi], phi[0,2pi], Phi[-pi,pi], Phi[0,2pi])
+PAPER_TABLE1 = (
+    (4059, 1.53, 0.96, 0.01, 0.43, 2861, -0.05, 4.99, -2.43, 1.79),
+    (11056, -1.13, 3.29, 0.81, 0.34, 2769, 0.16, 5.01, 2.8, 0.51),
+    (12416, 2.27, 2.79, 0.02, 2.04, 11281, 0.46, 5.64, -2.34, 1.69),
+    (14099, -2.08, 5.16, 0.23, 4.41, 5051, 2.3, 1.82, 2.19, 0.77),
+    (10567, 0.32, 3.56, -2.9, 5.54, 2492, -1.84, 3.19, -1.11, 0.58),
+    (2912, -2.72, 5.09, -2.73, 5.41, 11609, 1.97, 0.6, 1.68, 3.69),
+    (6076, -2.18, 5.68, -0.89, 5.48, 2977, 0.13, 3.71, 1.74, 0.79),
+    (2121, 1.88, 3.63, -1.09, 1.18, 5852, -0.06, 4.57, 2.03, 1.75),
+    (7488, -0.06, 0.64, 2.23, 6.08, 3737, 1.19, 2.37, -3.14, 5.21),
+    (9566, -0.12, 0.94, -1.54, 1.71, 3633, -3.07, 2, -2.42, 0.44),
+)
+_COLS = ("r", "phi_pi", "phi_2pi", "Phi_pi", "Phi_2pi")
+
+
+# -- datasets and training --------------------------------------------------------------------
+def _context(run, m: int):
+    return run.scenario("paper-2uav" if m == 2 else "paper-3uav").planning_context()
+
+
+def dataset(run, m: int, *, paper: bool = False):
+    """The run's CRTO-labelled training set for ``m`` UAVs (cached, saved as Parquet)."""
+
+    def make():
+        from ..learning import DatasetConfig, assemble_chunks, generate_chunk
+        from ..parallel import run_chunks
+
+        s = run.settings
+        ctx = _context(run, m)
+        cfg = DatasetConfig(
+            n_uavs=m,
+            n_samples=s.dataset_samples,
+            seed=s.seed + m,
+            chunk_size=min(1024, s.dataset_samples),
+            spot_check=4,
+            **({"turn_limited": False} if paper else {}),
+        )
+        run.log(
+            f"  dataset M = {m} ({'paper-style' if paper else 'turn-limited'} labels): "
+            f"{cfg.n_samples} configurations in {cfg.n_chunks} chunks"
+        )
+        chunks = run_chunks(
+            functools.partial(generate_chunk, config=cfg, context=ctx),
+            list(range(cfg.n_chunks)),
+            workers=s.workers,
+            scheduler=s.scheduler,
+            progress=run.progress,
+            desc=f"dataset M={m}",
+            seed=cfg.seed,
+        )
+        ds = assemble_chunks(chunks, cfg, ctx)
+        ds.save(run.path(f"data/dataset_m{m}{'_paper' if paper else ''}.parquet"))
+        return ds
+
+    return run.cached(("dataset", m, paper), make)
+
+
+def training(run, m: int, *, paper: bool = False):
+    """Train the run's networks for ``m`` UAVs with checkpoints (cached).
+
+    ``paper=False``: our default improved mode, ``settings.optimizer``, checkpoints at
+    ``settings.checkpoints``. ``paper=True``: the paper's mode (inputs r and phi in both
+    ranges, M hidden layers of 2M units, dual output) trained by CMA-ES on paper-style
+    labels for ``settings.paper_mode_generations`` generations.
+    """
+
+    def make():
+        from ..learning import PolicySpec
+        from ..learning.train import TrainConfig, train
+
+        s = run.settings
+        ds = dataset(run, m, paper=paper)
+        ctx = _context(run, m)
+        if paper:
+            spec = PolicySpec.from_context(m, ctx, mode="paper")
+            g = s.paper_mode_generations
+            cfg = TrainConfig(optimizer="cmaes", generations=g, checkpoints=(g,), seed=s.seed)
+        else:
+            spec = PolicySpec.from_context(m, ctx)
+            cfg = TrainConfig(
+                optimizer=s.optimizer,
+                generations=s.generations,
+                checkpoints=s.checkpoints,
+                seed=s.seed,
+            )
+        stem = run.path(f"models/dcag_m{m}{'_paper' if paper else ''}.onnx")
+        run.log(
+            f"  train M = {m} ({spec.mode} mode, {cfg.optimizer}, {cfg.generations} "
+            f"generations, checkpoints {list(cfg.checkpoints)})"
+        )
+        res = train(ds, spec, cfg, checkpoint_stem=stem, progress=run.progress)
+        return res, cfg
+
+    return run.cached(("training", m, paper), make)
+
+
+def checkpoint(run, m: int, generation: int) -> str:
+    from ..learning.train import checkpoint_path
+
+    res, _ = training(run, m)
+    p = checkpoint_path(run.path(f"models/dcag_m{m}.onnx"), generation)
+    if str(p) not in res.checkpoints and not Path(p).is_file():
+        raise ValueError(f"no checkpoint of generation {generation} for M = {m}")
+    return str(p)
+
+
+def dcag_model(run, m: int) -> tuple[dict, str, list[str]]:
+    """Planner options, label and notes of the DCAG network the closed-loop figures fly.
+
+    The bundled model for ``m`` UAVs where there is one; otherwise the network trained in
+    this run (improved mode, last checkpoint).
+    """
+    from ..learning import bundled_model_path
+
+    p = bundled_model_path(m)
+    if p is not None:
+        meta = _model_meta(p)
+        return {}, "DCAG", [f"DCAG: the bundled model {p.name} ({meta})."]
+    _, cfg = training(run, m)
+    path = checkpoint(run, m, run.settings.generations)
+    return (
+        {"model": path},
+        "DCAG",
+        [
+            f"DCAG: no bundled model for M = {m}; flying the network trained in this run "
+            f"({cfg.optimizer}, {cfg.generations} generations, {Path(path).name})."
+        ],
+    )
+
+
+def _model_meta(path) -> str:
+    from ..learning.export import load_weights
+
+    try:
+        _, spec, meta = load_weights(path)
+    except ValueError:
+        return "metadata unreadable"
+    tr = meta.get("training") or {}
+    test = tr.get("test_deg")
+    dev = f", held-out deviation {', '.join(fmt(v) for v in test)} deg" if test else ""
+    return (
+        f"{spec.mode} mode, {tr.get('optimizer', '?')}, {tr.get('generation', '?')} "
+        f"generations{dev}"
+    )
+
+
+def _history_at(history, generation: int, split: str) -> list[float]:
+    gens = sorted({h["generation"] for h in history})
+    g = min(gens, key=lambda x: abs(x - generation))
+    return [
+        h[f"{split}_deg"] for h in sorted(history, key=lambda h: h["uav"]) if h["generation"] == g
+    ], g
+
+
+# -- Table 1 ----------------------------------------------------------------------------------
+def table1(run) -> list[Record]:
+    """Ten rows of our M = 2 training set in the paper's Table 1 layout."""
+    from ..core.angles import wrap_2pi
+
+    ds = dataset(run, 2, paper=True)
+    tab = ds.to_table()
+    cols = {c: tab[c].to_numpy() for c in tab.column_names}
+    n = min(10, ds.n_configs)
+    rows = {}
+    for a in range(2):
+        sel = np.flatnonzero(cols["uav"] == a)[:n]
+        for c in _COLS:
+            rows[f"uav{a + 1}_{c}"] = cols[c][sel]
+    data = write_csv(
+        run,
+        "table1.csv",
+        {"config": np.arange(n), **rows},
+        header=[
+            "r [m]; phi: bearing UAV -> emitter [rad] in [-pi, pi] and "
+            "[0, 2pi]; Phi: CRTO-optimal next heading [rad] (paper-style: "
+            "full circle)"
+        ],
+    )
+    fig, ax = figure(size=(11.0, 0.45 * n + 1.2))
+    ax.axis("off")
+    head = [
+        f"{c}{a}"
+        for a in (1, 2)
+        for c in ("r", "phi[-pi,pi]", "phi[0,2pi]", "Phi[-pi,pi]", "Phi[0,2pi]")
+    ]
+    cells = [
+        [
+            f"{rows[f'uav{a}_{c}'][i]:.0f}" if c == "r" else f"{rows[f'uav{a}_{c}'][i]:.2f}"
+            for a in (1, 2)
+            for c in _COLS
+        ]
+        for i in range(n)
+    ]
+    t = ax.table(cellText=cells, colLabels=head, loc="center")
+    t.auto_set_font_size(False)
+    t.set_fontsize(8)
+    ax.set_title("Table 1 (ours): training rows of the 2-UAV data set")
+    img = save_png(run, fig, "table1.png")
+    ours_err = max(
+        float(np.max(np.abs(wrap_2pi(rows[f"uav{a}_phi_pi"]) - rows[f"uav{a}_phi_2pi"])))
+        for a in (1, 2)
+    )
+    paper = np.array(PAPER_TABLE1, dtype=float)
+    pe = np.abs(np.asarray(wrap_2pi(paper[:, [1, 6]])) - paper[:, [2, 7]])
+    pe = np.minimum(pe, 2 * np.pi - pe)
+    consistent = int(np.sum(pe < 0.02))
+    r_all = cols["r"]
+    c = ds.metadata.get("context", {}).get("constraints", {})
+    return [
+        Record(
+            key="table1",
+            title="Table 1: example rows of the 2-UAV training set",
+            caption="Example of dual machine cooperative passive location data set.",
+            image=img,
+            data=data,
+            claims=[
+                Claim(
+                    "phi[0,2pi] is phi[-pi,pi] wrapped",
+                    "not in the printed rows "
+                    f"(erratum 8): {consistent} of {paper.size // 5} angles consistent",
+                    f"max |wrap_2pi(phi_pi) - phi_2pi| = {fmt(ours_err)} rad",
+                    verdict(ours_err < 1e-9),
+                    ours_err,
+                ),
+                Claim(
+                    "ranges r within [R_l, R_h]",
+                    f"{fmt(c.get('r_low'))} .. "
+                    f"{fmt(c.get('r_high'))} m (printed rows: 2121 .. 14099 m)",
+                    f"{fmt(r_all.min())} .. {fmt(r_all.max())} m over {ds.n_configs} "
+                    "configurations",
+                    verdict(
+                        bool(
+                            r_all.min() >= c.get("r_low", 0) - 1e-6
+                            and r_all.max() <= c.get("r_high", 1e99) + 1e-6
+                        )
+                    ),
+                    [r_all.min(), r_all.max()],
+                ),
+            ],
+            params={
+                "configurations": ds.n_configs,
+                "seed": ds.metadata["config"]["seed"],
+                "labels": "CRTO (fast solver), full circle",
+                **ds.metadata.get("spot_check", {}),
+            },
+            notes=[
+                "Our rows are drawn and labelled by aoaswarm.learning.generate_chunk; the "
+                "paper's rows are not reproducible data (erratum 8)."
+            ],
+        )
+    ]
+
+
+# -- Fig. 10 ----------------------------------------------------------------------------------
+def fig10(run) -> list[Record]:
+    """Train/test mean deviation per generation for each UAV's network (M = 2)."""
+    from ..plots.learning import plot_training
+
+    res, cfg = training(run, 2)
+    pres, pcfg = training(run, 2, paper=True)
+    fig, axes = figure(2, 2, size=(10.0, 7.0), squeeze=False)
+    plot_training(pres.history, baselines=pres.baselines, axes=axes[0])
+    plot_training(res.history, baselines=res.baselines, axes=axes[1])
+    for a, ax in enumerate(axes[0]):
+        ax.set_title(f"({'ab'[a]}) UAV {a + 1}: paper mode, CMA-ES")
+    for a, ax in enumerate(axes[1]):
+        ax.set_title(f"({'ab'[a]}) UAV {a + 1}: improved mode, {cfg.optimizer}")
+    img = save_png(run, fig, "fig10.png")
+    rows = {k: [] for k in ("mode", "optimizer", "generation", "uav", "train_deg", "test_deg")}
+    for mode, r, c in (("paper", pres, pcfg), ("improved", res, cfg)):
+        for h in r.history:
+            rows["mode"].append(mode)
+            rows["optimizer"].append(c.optimizer)
+            for k in ("generation", "train_deg", "test_deg"):
+                rows[k].append(h[k])
+            rows["uav"].append(h["uav"] + 1)
+    data = write_csv(run, "fig10.csv", rows)
+    claims = []
+    for mode, r, c in (("paper mode", pres, pcfg), ("improved mode", res, cfg)):
+        d0, _ = _history_at(r.history, 0, "train")
+        claims.append(
+            Claim(
+                f"{mode}: initial mean deviation (UAV 1, 2)",
+                "about 90 deg",
+                f"{', '.join(fmt(v) for v in d0)} deg",
+                "info",
+                d0,
+            )
+        )
+        if c.generations >= 100:
+            d100, g = _history_at(r.history, 100, "train")
+            claims.append(
+                Claim(
+                    f"{mode}: after {g} generations",
+                    "about 5 deg",
+                    f"{', '.join(fmt(v) for v in d100)} deg",
+                    verdict(max(d100) <= 7.5, partly=max(d100) <= 15),
+                    d100,
+                )
+            )
+        dl, g = _history_at(r.history, c.generations, "test")
+        claims.append(
+            Claim(
+                f"{mode}: held-out deviation after {g} generations",
+                "below 1 deg after 10000 generations",
+                f"{', '.join(fmt(v) for v in dl)} deg",
+                verdict(max(dl) < 1.0, partly=max(dl) < 3.0),
+                dl,
+            )
+        )
+    base = res.baselines
+    notes = [
+        "Deviation: mean |wrap(u_hat - u*)| of the decoded next heading against the CRTO label "
+        "(aoaswarm.learning.train), on the training split and on the held-out test split.",
+        "Baselines on the test split (improved-mode labels): keep heading "
+        f"{', '.join(fmt(v) for v in base.get('keep_heading', []))} deg, turn toward the "
+        f"emitter {', '.join(fmt(v) for v in base.get('toward_emitter', []))} deg.",
+    ]
+    return [
+        Record(
+            key="fig10",
+            title="Fig. 10: mean deviation per generation, training and test sets",
+            caption="The evolution of the deviation in training and testing phases of different "
+            "UAVs. (a) UAV1. (b) UAV2.",
+            image=img,
+            data=data,
+            claims=claims,
+            params={
+                "configurations": run.settings.dataset_samples,
+                "improved": {
+                    "optimizer": cfg.optimizer,
+                    "generations": cfg.generations,
+                    "checkpoints": list(cfg.checkpoints),
+                },
+                "paper": {"optimizer": pcfg.optimizer, "generations": pcfg.generations},
+            },
+            notes=notes,
+        )
+    ]
+
+
+# -- Fig. 11 ----------------------------------------------------------------------------------
+def fig11(run) -> list[Record]:
+    """Closed loop (M = 2) flying the networks of each checkpoint (and the bundled model)."""
+    from ..learning import bundled_model_path
+    from ..plots.sim import plot_paths
+
+    res, cfg = training(run, 2)
+    sc = run.scenario("paper-2uav")
+    panels = [(g, checkpoint(run, 2, g), f"{g} generations") for g in cfg.checkpoints]
+    bundled = bundled_model_path(2)
+    if len(panels) < 4 and bundled is not None:
+        panels.append((None, None, "bundled model"))
+    records = []
+    for i, (g, path, label) in enumerate(panels[:4]):
+        letter = "abcd"[i]
+        sim = run.simulate(sc, "dcag", {"model": path} if path else {}, label=f"DCAG {label}")
+        b = median_run(sim)
+        fig, ax = figure(size=(6.0, 6.0))
+        plot_paths(sim, run=b, ax=ax)
+        ax.set_title(f"({letter}) DCAG after {label} (run {int(sim.run_index[b])})")
+        img = save_png(run, fig, f"fig11{letter}.png")
+        data = paths_csv(
+            run,
+            f"fig11{letter}.csv",
+            sim,
+            [b],
+            header=[f"DCAG network: {label}; median-error run of {sim.runs}"],
+        )
+        phi = np.rad2deg(sim.subtended[:, 0])
+        dev = _history_at(res.history, g, "test")[0] if g is not None else None
+        paper_txt = {
+            0: "no ability to optimize the headings",
+            100: "begins to learn to adjust",
+            1000: "the UAVs follow the target",
+        }.get(g, "mean deviation below 1 deg; accuracy keeps improving")
+        claims = [
+            Claim(
+                "behaviour",
+                paper_txt,
+                f"final RMSE {fmt(sim.final_rmse)} m, median error "
+                f"{fmt(median_error(sim)[-1])} m, final mean phi_12 {fmt(phi[-1])} deg",
+                "info",
+                [sim.final_rmse, float(phi[-1])],
+            ),
+        ]
+        if dev is not None:
+            claims.append(
+                Claim(
+                    "held-out deviation of this network",
+                    "-",
+                    f"{', '.join(fmt(v) for v in dev)} deg",
+                    "info",
+                    dev,
+                )
+            )
+        notes = []
+        if g is None:
+            notes.append(
+                f"Panel (d) flies the bundled model ({_model_meta(bundled)}): this run "
+                f"trained {cfg.generations} generations, not the paper's 10000."
+            )
+        records.append(
+            Record(
+                key=f"fig11{letter}",
+                title=f"Fig. 11({letter}): DCAG closed loop after {label}",
+                caption="The performance of deep neural network online using with different "
+                "iterations. (a) Initial randomization. (b) 100 iterations. (c) 1000 iterations. "
+                "(d) 10000 iterations.",
+                image=img,
+                data=data,
+                claims=claims,
+                notes=notes,
+                params={
+                    "runs": sim.runs,
+                    "steps": sim.steps,
+                    "model": Path(path).name if path else "bundled",
+                    "shown_run": int(sim.run_index[b]),
+                },
+            )
+        )
+    return records
+
+
+__all__ = ["checkpoint", "dataset", "dcag_model", "fig10", "fig11", "table1", "training"]

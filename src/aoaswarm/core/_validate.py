@@ -5,10 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 
-def as_float_array(name: str, value, *, last_dims: tuple[int, ...] = ()) -> np.ndarray:
+def as_float_array(
+    name: str, value, *, last_dims: tuple[int, ...] = (), check_finite: bool = True
+) -> np.ndarray:
     """Convert ``value`` to a finite float64 array whose trailing shape is ``last_dims``.
 
     ``-1`` in ``last_dims`` accepts any size. Raises ``ValueError`` naming ``name``.
+    ``check_finite=False`` leaves the NaN/inf test to the caller (e.g. chunk by chunk).
     """
     try:
         arr = np.asarray(value, dtype=np.float64)
@@ -22,7 +25,7 @@ def as_float_array(name: str, value, *, last_dims: tuple[int, ...] = ()) -> np.n
         if want != -1 and got != want:
             wanted = "(..., " + ", ".join("M" if d == -1 else str(d) for d in last_dims) + ")"
             raise ValueError(f"`{name}` must have shape {wanted}, got {arr.shape}")
-    if not np.all(np.isfinite(arr)):
+    if check_finite and not np.all(np.isfinite(arr)):
         raise ValueError(f"`{name}` contains NaN or inf")
     return arr
 

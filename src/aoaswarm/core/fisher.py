@@ -24,7 +24,8 @@ Hot paths: :func:`information_sums` and :func:`coefficients` take ``check=False`
 the caller has validated; :func:`trace_crlb_chunked` evaluates huge batches in cache-sized
 chunks. The sums are formed from the offsets without trigonometry:
 :math:`d_i \cos 2\phi_i = w_i (\Delta x_i^2 - \Delta y_i^2)` and :math:`d_i \sin 2\phi_i =
-2 w_i \Delta x_i \Delta y_i` with :math:`w_i = d_i / r_i^2`.
+2 w_i \Delta x_i \Delta y_i` with :math:`w_i = d_i / r_i^2`, receiver-major (``(M, ...)``)
+so that every operation runs over long contiguous rows.
 """
 
 from __future__ import annotations
@@ -55,10 +56,10 @@ def _check_criterion(criterion) -> str:
     return criterion
 
 
-def _validated(sensors, emitter):
+def _validated(sensors, emitter, *, check_finite=True):
     """Validated float arrays ``(..., M, 2)`` and ``(..., 2)`` with broadcastable batches."""
-    s = as_float_array("sensors", sensors, last_dims=(-1, 2))
-    t = as_float_array("emitter", emitter, last_dims=(2,))
+    s = as_float_array("sensors", sensors, last_dims=(-1, 2), check_finite=check_finite)
+    t = as_float_array("emitter", emitter, last_dims=(2,), check_finite=check_finite)
     if s.shape[-2] < 1:
         raise ValueError(f"`sensors` must hold at least one sensor, got shape {s.shape}")
     try:
@@ -71,11 +72,15 @@ def _validated(sensors, emitter):
     return s, t
 
 
-def _raise_on_emitter(r2, *, offset: int = 0, batch: tuple[int, ...] | None = None) -> None:
-    """Raise the ValueError for the first zero in ``r2`` (index names sensor and batch)."""
+def _raise_on_emitter(r2, *, rows: bool = False, offset: int = 0, batch=None) -> None:
+    """Raise the ValueError for the first zero in ``r2`` (naming sensor and batch index).
+
+    ``r2`` is ``(..., M)``, or receiver-major ``(M, ...)`` when ``rows``; a chunk ``(M, n)``
+    of a flattened ``batch`` starting at ``offset`` when ``batch`` is given.
+    """
     idx = [int(i) for i in np.argwhere(r2 == 0.0)[0]]
-    sensor, lead = idx[-1], idx[:-1]
-    if batch is not None:  # r2 is a chunk (n, M) of the flattened batch
+    sensor, lead = (idx[0], idx[1:]) if rows else (idx[-1], idx[:-1])
+    if batch is not None:
         lead = [int(i) for i in np.unravel_index(offset + lead[0], batch)] if batch else []
     where = f" (batch index {tuple(lead)})" if lead else ""
     raise ValueError(
@@ -98,22 +103,55 @@ def _offsets(sensors, emitter, *, check: bool = True):
     return dx, dy, r2
 
 
-def _sums(dx, dy, r2, noise, variance_term):
-    r"""Per-sample :math:`(C, X, Y)` from offsets; no validation (the hot kernel).
+def _offsets_rows(s, t):
+    """Receiver-major offsets ``dx, dy`` of shape ``(M, ...)`` (emitter minus sensor)."""
+    batch = np.broadcast_shapes(s.shape[:-2], t.shape[:-1])
+    # sensors (..., M, 2) -> (M, ...) with the batch left-padded to the broadcast rank
+    s = s.reshape((1,) * (len(batch) + 2 - s.ndim) + s.shape)
+    out = []
+    for k in range(2):
+        d = np.empty((s.shape[-2], *batch))
+        np.subtract(t[..., k], np.moveaxis(s[..., k], -1, 0), out=d)
+        out.append(d)
+    return out
 
-    Reductions use ``einsum`` (never BLAS), so a configuration gives bit-identical sums
-    whatever batch it is evaluated in (serial and parallel runs agree exactly).
+
+def _rowsum(a):
+    """Sum over the first (receiver) axis by a fixed pairwise tree (depends on M only)."""
+    if a.shape[0] == 1:
+        return a[0].copy()
+    while a.shape[0] > 1:
+        half = a.shape[0] // 2
+        top = a[:half] + a[half : 2 * half]
+        if a.shape[0] % 2:
+            top[-1] += a[-1]
+        a = top
+    return a[0]
+
+
+def _sums(dx, dy, noise, variance_term, *, check=False, offset=0, batch=None):
+    r"""Per-sample :math:`(C, X, Y)` from receiver-major offsets ``(M, ...)`` (the hot kernel).
+
+    Every operation is elementwise on contiguous rows, and the sums over receivers run in a
+    fixed order (never BLAS), so a configuration gives bit-identical sums in any batch or
+    chunk (serial and parallel runs agree exactly). ``check`` raises for a zero range.
     """
+    dx2 = dx * dx
+    dy2 = dy * dy
+    r2 = dx2 + dy2
+    if check and not r2.all():
+        _raise_on_emitter(r2, rows=True, offset=offset, batch=batch)
     g, h = noise.information_terms(r2, variance_term=variance_term)
     if h is None:
-        c, d = g, -g
+        c, w = g, -g
     else:
-        c, d = g + h, h - g
-    w = d / r2
-    C = np.einsum("...i->...", c)
-    X = np.einsum("...i,...i->...", w, dx * dx - dy * dy)
-    Y = 2.0 * np.einsum("...i,...i->...", w, dx * dy)
-    return C, X, Y
+        c, w = g + h, h - g
+    w /= r2  # w = d / r^2
+    dx2 -= dy2
+    dx2 *= w  # d cos(2 phi)
+    dx *= dy
+    dx *= w  # d sin(2 phi) / 2  (dx is a private buffer)
+    return _rowsum(c), _rowsum(dx2), 2.0 * _rowsum(dx)
 
 
 def coefficients(sensors, emitter, noise, *, samples=1, variance_term=True, check=True):
@@ -162,12 +200,12 @@ def information_sums(sensors, emitter, noise, *, samples=1, variance_term=True, 
     if check:
         _check_noise(noise)
         samples = positive_int("samples", samples)
-        dx, dy, r2 = _offsets(sensors, emitter, check=True)
-        C, X, Y = _sums(dx, dy, r2, noise, variance_term)
+        dx, dy = _offsets_rows(*_validated(sensors, emitter))
+        C, X, Y = _sums(dx, dy, noise, variance_term, check=True)
     else:
+        s, t = np.asarray(sensors, dtype=np.float64), np.asarray(emitter, dtype=np.float64)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            dx, dy, r2 = _offsets(sensors, emitter, check=False)
-            C, X, Y = _sums(dx, dy, r2, noise, variance_term)
+            C, X, Y = _sums(*_offsets_rows(s, t), noise, variance_term)
     if samples != 1:
         C, X, Y = samples * C, samples * X, samples * Y
     return C, X, Y
@@ -267,8 +305,14 @@ def criterion_from_sums(C, X, Y, criterion: str = "trace") -> np.ndarray:
     Y = np.asarray(Y, dtype=np.float64)
     R2 = X * X + Y * Y
     det4 = C * C - R2  # 4 det J
-    with np.errstate(invalid="ignore"):
-        sing = ~(det4 > SINGULAR_RTOL * C * C)
+    ok = det4 > SINGULAR_RTOL * C * C  # False for NaN (no warning)
+    if ok.all():  # fast path, same values as below
+        if criterion == "trace":
+            return 4.0 * C / det4
+        if criterion == "det":
+            return 4.0 / det4
+        return 2.0 * (C + np.sqrt(R2)) / det4
+    sing = ~ok
     safe = np.where(sing, 1.0, det4)
     if criterion == "trace":
         out = 4.0 * C / safe
@@ -397,8 +441,8 @@ def trace_crlb_chunked(
     _check_criterion(criterion)
     n_samples = positive_int("samples", samples)
     chunk = positive_int("chunk", chunk)
-    if check:
-        s, t = _validated(sensors, emitter)
+    if check:  # shapes now, NaN/inf chunk by chunk (while the chunk is in cache)
+        s, t = _validated(sensors, emitter, check_finite=False)
     else:
         s, t = np.asarray(sensors, dtype=np.float64), np.asarray(emitter, dtype=np.float64)
     batch = np.broadcast_shapes(s.shape[:-2], t.shape[:-1])
@@ -406,18 +450,23 @@ def trace_crlb_chunked(
     s = np.broadcast_to(s, (*batch, m, 2)).reshape(-1, m, 2)
     t = np.broadcast_to(t, (*batch, 2)).reshape(-1, 2)
     out = np.empty(s.shape[0])
+    # receiver-major offset buffers, reused by every chunk (they stay warm in cache)
+    buf_x, buf_y = np.empty((m, min(chunk, s.shape[0]))), np.empty((m, min(chunk, s.shape[0])))
     for i in range(0, s.shape[0], chunk):
         sl = slice(i, i + chunk)
-        dx = t[sl, None, 0] - s[sl, :, 0]
-        dy = t[sl, None, 1] - s[sl, :, 1]
-        r2 = dx * dx + dy * dy
+        n = s[sl].shape[0]
+        dx, dy = buf_x[:, :n], buf_y[:, :n]
+        np.subtract(t[sl, 0], s[sl, :, 0].T, out=dx)
+        np.subtract(t[sl, 1], s[sl, :, 1].T, out=dy)
         if check:
-            if not r2.all():
-                _raise_on_emitter(r2, offset=i, batch=batch)
-            C, X, Y = _sums(dx, dy, r2, noise, variance_term)
+            with np.errstate(invalid="ignore", over="ignore"):  # NaN/inf input: raised below
+                C, X, Y = _sums(dx, dy, noise, variance_term, check=True, offset=i, batch=batch)
+            if not (np.isfinite(C).all() and np.isfinite(X).all() and np.isfinite(Y).all()):
+                as_float_array("sensors", s[sl])
+                as_float_array("emitter", t[sl])
         else:
             with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                C, X, Y = _sums(dx, dy, r2, noise, variance_term)
+                C, X, Y = _sums(dx, dy, noise, variance_term)
         if n_samples != 1:
             C, X, Y = n_samples * C, n_samples * X, n_samples * Y
         out[sl] = criterion_from_sums(C, X, Y, criterion)

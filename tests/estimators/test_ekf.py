@@ -183,6 +183,31 @@ def test_loss_of_positive_definiteness_is_flagged():
     assert np.all(st.flags[bad] & FLAG_NOT_PD)
 
 
+def test_iterated_ekf_reaches_the_map_point():
+    """With constant R the IEKF update is Gauss-Newton on the MAP cost
+    (x - x-)^T P^-1 (x - x-) + (z - phi(x))^2 / R; after enough iterations its gradient
+    vanishes, while the one-step EKF's does not (large innovation)."""
+    noise = aw.ConstantNoise(0.01)
+    s = np.array([[-3000.0, 0.0]])
+    xp, P = np.array([0.0, 0.0]), np.diag([1e6, 4e6])
+    z = 0.5  # 28 degrees off the prior mean's bearing
+
+    def grad(x):
+        d = x - s[0]
+        r2 = d @ d
+        H = np.array([-d[1], d[0]]) / r2
+        e = aw.angles.angle_diff(z, np.arctan2(d[1], d[0]))
+        return 2 * np.linalg.solve(P, x - xp) - 2 * e * H / (0.01**2)
+
+    one = EKF().update(EKF().initialize(xp, P), s, [z], noise).x[0]
+    it = EKF(iterations=30).update(EKF().initialize(xp, P), s, [z], noise).x[0]
+    g0 = np.linalg.norm(grad(xp))
+    assert np.linalg.norm(grad(it)) < 1e-6 * g0
+    assert np.linalg.norm(grad(one)) > 1e-2 * g0
+    with pytest.raises(ValueError, match="iterations"):
+        EKF(iterations=0)
+
+
 def test_predict_models():
     f = EKF("cv", process_noise=0.5)
     st = f.initialize([1.0, 2.0, 3.0, 4.0], np.eye(4))

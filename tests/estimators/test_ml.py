@@ -227,6 +227,28 @@ def test_batched_equals_looped(model):
             assert res.n_iter[i, j] == one.n_iter
 
 
+@pytest.mark.parametrize("model", ["bearing", "full"])
+def test_mask_equals_dropping_the_bearings(model):
+    s = GEOMETRIES["fan-10-steps"]
+    B = 4
+    m = measure(
+        np.broadcast_to(s, (B, *s.shape)), X, NOISE, samples=N, rng=np.random.default_rng(13)
+    )
+    mask = np.random.default_rng(14).random((B, s.shape[0])) > 0.4
+    z = np.where(mask, m.mean, np.nan)  # lost bearings may be NaN
+    sc = np.where(mask, m.scatter, np.nan)
+    res = ml(s, z, noise=NOISE, samples=N, model=model, scatter=sc, mask=mask)
+    for b in range(B):
+        k = mask[b]
+        one = ml(s[k], m.mean[b, k], noise=NOISE, samples=N, model=model, scatter=m.scatter[b, k])
+        np.testing.assert_allclose(res.x[b], one.x, rtol=1e-9, atol=1e-6)
+        np.testing.assert_allclose(res.cov[b], one.cov, rtol=1e-6)
+    with pytest.raises(ValueError, match="mask"):
+        ml(s, m.mean, noise=NOISE, samples=N, mask=np.ones((B, 3), bool))
+    with pytest.raises(ValueError, match="bearings"):
+        ml(s, z, noise=NOISE, samples=N)  # NaN without a mask
+
+
 def test_degenerate_geometry_is_flagged():
     x = np.array([1000.0, 2000.0])
     collinear = np.array([[-5000.0, -4000.0], [-2000.0, -1000.0], [4000.0, 5000.0]])

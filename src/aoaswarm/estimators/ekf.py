@@ -70,6 +70,9 @@ class _KalmanFilter(RecursiveEstimator):
     process_noise: float = 0.0
     min_range: float = 1e-3
 
+    #: linearizations per scalar update (1: plain EKF)
+    _iterations = 1
+
     def __post_init__(self):
         if self.motion not in MOTIONS:
             raise ValueError(f"`motion` must be one of {MOTIONS}, got {self.motion!r}")
@@ -170,13 +173,18 @@ class _KalmanFilter(RecursiveEstimator):
         Pt = np.ascontiguousarray(np.moveaxis(P, 0, -1))
         cz, sz = np.cos(z), np.sin(z)
         for j in range(s.shape[1]):
-            h0, h1, nu, R, ok = self._linearize(xt, s[:, j], cz[:, j], sz[:, j], noise, n)
-            use = m[:, j] & ok
+            xp, xi = xt, xt
+            for _ in range(self._iterations):
+                h0, h1, nu, R, ok = self._linearize(xi, s[:, j], cz[:, j], sz[:, j], noise, n)
+                use = m[:, j] & ok
+                pht = Pt[:, 0] * h0 + Pt[:, 1] * h1  # P H^T, (n, B)
+                S = h0 * pht[0] + h1 * pht[1] + R
+                K = pht * (use / S)
+                if xi is not xp:  # iterated EKF: innovation relinearized about xi
+                    nu = nu - (h0 * (xp[0] - xi[0]) + h1 * (xp[1] - xi[1]))
+                xi = xp + K * nu
+            xt = xi
             flags = flags | np.where(m[:, j] & ~ok, FLAG_ON_SENSOR, 0)
-            pht = Pt[:, 0] * h0 + Pt[:, 1] * h1  # P H^T, (n, B)
-            S = h0 * pht[0] + h1 * pht[1] + R
-            K = pht * (use / S)
-            xt += K * nu
             # Joseph form (I - K H) P (I - K H)^T + K R K^T, evaluated as the two products
             # T = (I - K H) P = P - K (P H^T)^T and T (I - K H)^T = T - (T H^T) K^T
             T = Pt - K[:, None] * pht[None, :]
@@ -262,7 +270,21 @@ class EKF(_KalmanFilter):
         ``q`` of the motion model (0: deterministic).
     min_range : float
         Estimated ranges [m] below which a bearing is skipped and flagged.
+    iterations : int
+        Linearizations per scalar update: 1 is the EKF; more gives the iterated EKF (the
+        innovation :math:`\nu - H_i(x^- - x_i)` and gain relinearized about the latest
+        iterate :math:`x_i`), which copes better with a prior whose range is far off.
     """
+
+    iterations: int = 1
+
+    def __post_init__(self):
+        super().__post_init__()
+        object.__setattr__(self, "iterations", positive_int("iterations", self.iterations))
+
+    @property
+    def _iterations(self) -> int:
+        return self.iterations
 
     def _linearize(self, x, s, cz, sz, noise, n):
         dx = x[0] - s[:, 0]

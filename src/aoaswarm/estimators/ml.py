@@ -73,10 +73,15 @@ _STEP_RATIO = 0.5
 class _Problem:
     """Objective, gradient and Fisher information of one model on flattened inputs."""
 
-    def __init__(self, s, z, noise, n, model, scatter):
+    def __init__(self, s, z, noise, n, model, scatter, mask=None):
         self.s, self.noise, self.n, self.model = s, noise, n, model
         self.cz, self.sz = np.cos(z), np.sin(z)
         self.scatter = scatter
+        #: 1 for bearings used, 0 for masked ones (None: all used)
+        self.m = None if mask is None else mask.astype(np.float64)
+
+    def _use(self, v):
+        return v if self.m is None else v * self.m
 
     def _geometry(self, x):
         dx, dy, r2, _ = offsets(x, self.s)
@@ -88,7 +93,7 @@ class _Problem:
         dx, dy, r2, r, e = self._geometry(x)
         var = self.noise.variance(r)  # per sample
         n = self.n
-        w = n / var  # inverse variance of the mean bearing
+        w = self._use(n / var)  # inverse variance of the mean bearing
         jx, jy = -dy / r2, dx / r2  # gradient of phi
         a = (w * jx * jx).sum(-1)
         b = (w * jx * jy).sum(-1)
@@ -99,11 +104,11 @@ class _Problem:
             return (w * e * e).sum(-1), (gx, gy), (a, b, c), w
         rho = self.noise.dvariance_dr(r) / var  # d log sigma^2 / dr
         q = n * e * e + self.scatter
-        cost = (0.5 * q / var + 0.5 * n * np.log(var)).sum(-1)
-        coef = 0.5 * n * rho * (1.0 - q / (n * var)) / r  # times (dx, dy) = r v
+        cost = self._use(0.5 * q / var + 0.5 * n * np.log(var)).sum(-1)
+        coef = self._use(0.5 * n * rho * (1.0 - q / (n * var)) / r)  # times (dx, dy) = r v
         gx = gx - (coef * dx).sum(-1)
         gy = gy - (coef * dy).sum(-1)
-        hv = 0.5 * n * rho * rho / r2
+        hv = self._use(0.5 * n * rho * rho / r2)
         a = a + (hv * dx * dx).sum(-1)
         b = b + (hv * dx * dy).sum(-1)
         c = c + (hv * dy * dy).sum(-1)
@@ -115,7 +120,7 @@ class _Problem:
             return (w * e * e).sum(-1)
         var = self.noise.variance(r)
         q = self.n * e * e + self.scatter
-        return (0.5 * q / var + 0.5 * self.n * np.log(var)).sum(-1)
+        return self._use(0.5 * q / var + 0.5 * self.n * np.log(var)).sum(-1)
 
     def mean_range(self, x):
         _, _, r2, _ = offsets(x, self.s)
@@ -134,6 +139,7 @@ def ml(
     x0=None,
     model="bearing",
     scatter=None,
+    mask=None,
     max_iter=100,
     tol=1e-6,
 ) -> EstimateResult:
@@ -156,6 +162,10 @@ def ml(
     scatter : array_like, shape (..., M), optional
         Sum of squared deviations of each bearing's samples [rad^2] (``model="full"``;
         ignored by ``"bearing"``).
+    mask : array_like of bool, shape (..., M), optional
+        Bearings to use; False drops a bearing (lost message) from every sum, and its
+        ``bearings`` / ``scatter`` entries may then be NaN. Rows with fewer than two usable
+        bearings are degenerate for the bearing model.
     max_iter : int
         Iteration limit (each iteration evaluates one damped step).
     tol : float
@@ -183,15 +193,31 @@ def ml(
         raise ValueError(f"`model` must be one of {MODELS}, got {model!r}")
     max_iter = positive_int("max_iter", max_iter)
     tol = positive_scalar("tol", tol)
+    m = None
+    if mask is not None:
+        m = np.asarray(mask)
+        if m.dtype != bool:
+            raise ValueError(f"`mask` must be boolean, got dtype {m.dtype}")
+        try:
+            bearings = np.where(m, np.asarray(bearings, dtype=np.float64), 0.0)
+            if scatter is not None:
+                scatter = np.where(m, np.asarray(scatter, dtype=np.float64), 0.0)
+        except ValueError as exc:
+            raise ValueError(f"`mask` of shape {m.shape} does not match `bearings`") from exc
     batch, s, z = check_inputs(sensors, bearings)
+    if m is not None:
+        if m.shape[-1:] != (s.shape[1],):
+            raise ValueError(f"`mask` must have shape (..., {s.shape[1]}), got {m.shape}")
+        m = np.broadcast_to(m, (*batch, s.shape[1])).reshape(-1, s.shape[1])
     sc = None
     if model == "full":
         if scatter is None:
             raise ValueError('`scatter` is required with model="full"')
         sc = check_per_bearing("scatter", scatter, batch, s.shape[1])
-    prob = _Problem(s, z, noise, n, model, sc)
+    prob = _Problem(s, z, noise, n, model, sc, m)
     if x0 is None:
-        x = bc_ple(s, z, noise=noise, samples=n).x.reshape(-1, 2)
+        w = None if m is None else m.astype(np.float64)
+        x = bc_ple(s, z, noise=noise, samples=n, weights=w).x.reshape(-1, 2)
         if model == "full":
             x = _better_start(prob, x)
     else:
@@ -236,7 +262,13 @@ def _better_start(prob: _Problem, x):
     r = _variance_ranges(prob.noise, prob.scatter / (prob.n - 1))
     if r is None:
         return x
-    xm = (prob.s + r[..., None] * np.stack([prob.cz, prob.sz], axis=-1)).mean(axis=1)
+    pts = prob.s + r[..., None] * np.stack([prob.cz, prob.sz], axis=-1)
+    if prob.m is None:
+        xm = pts.mean(axis=1)
+    else:
+        cnt = prob.m.sum(-1)
+        xm = (pts * prob.m[..., None]).sum(1) / np.maximum(cnt, 1.0)[:, None]
+        xm = np.where(cnt[:, None] > 0, xm, x)
     use = prob.cost(xm, None) < prob.cost(x, None)
     return np.where(use[:, None], xm, x)
 
@@ -246,6 +278,8 @@ def _off_sensors(prob: _Problem, x):
     1 % of the sensors' mean distance (>= 1 m): on the sensor the bearing is undefined and
     the objective is singular, a point no local search could leave."""
     _, _, r2, _ = offsets(x, prob.s)
+    if prob.m is not None:
+        r2 = np.where(prob.m > 0, r2, np.inf)
     near = r2 < 1.0
     if not near.any():
         return x

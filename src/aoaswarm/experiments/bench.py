@@ -19,11 +19,13 @@ import numpy as np
 #: name -> "module:function" (one line per benchmark; add yours here)
 BENCHMARKS: dict[str, str] = {
     "fisher": "aoaswarm.experiments.bench:bench_fisher",
+    "estimators": "aoaswarm.estimators.bench:bench_estimators",
 }
 
 #: name -> keyword arguments of a small run (``--quick``)
 QUICK: dict[str, dict] = {
     "fisher": {"configs": 20_000, "reference_configs": 5_000, "repeats": 1},
+    "estimators": {"quick": True},
 }
 
 #: issue 2 target for :func:`bench_fisher` on one core

@@ -399,3 +399,20 @@ def test_measured_compute_delay():
     assert p.decision_delay(ctx) == d  # cached
     with pytest.raises(ValueError, match=r"refuses 31\^5"):
         CRTOPlanner(solver="exhaustive").reset(batch=1, n_uavs=5, context=ctx)
+
+
+@pytest.mark.parametrize("criterion", ["trace", "det", "max_eig"])
+def test_hot_path_criterion_equals_fisher(criterion):
+    from aoaswarm.planners.crto.base import criterion_of_sums
+
+    rng = np.random.default_rng(4)
+    C = rng.uniform(0.1, 2.0, 500)
+    ang = rng.uniform(-np.pi, np.pi, 500)
+    R = C * rng.uniform(0.0, 1.0, 500)
+    R[:20] = C[:20]  # singular: |Z| = C
+    X, Y = R * np.cos(ang), R * np.sin(ang)
+    got = criterion_of_sums(C, X, Y, criterion)
+    want = fisher.criterion_from_sums(C, X, Y, criterion)
+    np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
+    assert np.isinf(got[:20]).all()
+    np.testing.assert_allclose(got[~np.isinf(want)], want[~np.isinf(want)], rtol=1e-12)

@@ -202,6 +202,25 @@ def build_problem(
     return HeadingProblem(cand, c, x, y, prior, unary, pair, active, criterion)
 
 
+def criterion_of_sums(C, X, Y, criterion: str) -> np.ndarray:
+    """:func:`~aoaswarm.core.fisher.criterion_from_sums` for finite sums (solver hot path).
+
+    Same values (``inf`` where singular) with fewer array passes; inputs are not checked.
+    """
+    R2 = X * X + Y * Y
+    det4 = C * C - R2
+    sing = det4 <= fisher.SINGULAR_RTOL * (C * C)
+    safe = np.where(sing, 1.0, det4)
+    if criterion == "trace":
+        out = 4.0 * C / safe
+    elif criterion == "det":
+        out = 4.0 / safe
+    else:
+        out = 2.0 * (C + np.sqrt(np.where(sing, 0.0, R2))) / safe
+    out[sing] = np.inf
+    return out
+
+
 def rank_key(violation: np.ndarray, value: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Keys for lexicographic ordering by (violation, value); ``inf`` values made finite."""
     return violation, np.where(np.isfinite(value), value, _BIG)

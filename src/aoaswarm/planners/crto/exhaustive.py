@@ -11,8 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...core import fisher
-from .base import HeadingProblem, lex_argmin, lex_better
+from .base import HeadingProblem, criterion_of_sums, lex_argmin, lex_better
 
 #: default largest joint space the exhaustive solver accepts (31 headings: M <= 4)
 MAX_JOINT = 1_000_000
@@ -101,7 +100,7 @@ def solve_exhaustive(
                     shape = [B, K] + [1] * L
                     shape[2 + li] = n
                     v = v + g.reshape(shape)
-        f = fisher.criterion_from_sums(*sums, problem.criterion).reshape(B, K * n_inner)
+        f = criterion_of_sums(*sums, problem.criterion).reshape(B, K * n_inner)
         v = np.broadcast_to(v, (B, K, *inner_shape)).reshape(B, K * n_inner)
         j = lex_argmin(v, f, axis=-1)
         v_j, f_j = v[rows, j], f[rows, j]

@@ -17,7 +17,8 @@ collision / comms constraints create, the solver
    iterations from it, the two extreme turns, and spread quasi-random points), all
    processed as one batch, and
 2. after the sweeps, tries joint moves of each pair of UAVs whose pairwise constraint is
-   active (all :math:`n^2` candidates of the pair), then sweeps again.
+   active (all :math:`n^2` candidates of the pair), from the best few descents of each
+   state, then sweeps again.
 
 The result is the lexicographic best over the starts. Deterministic: no random numbers,
 unless ``random_starts`` are requested with an ``rng``.
@@ -27,8 +28,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ...core import fisher
-from .base import HeadingProblem, lex_argmin, lex_better
+from .base import HeadingProblem, criterion_of_sums, lex_argmin, lex_better, rank_key
 
 
 def _spread_starts(count: int, n: int, M: int) -> np.ndarray:
@@ -61,64 +61,66 @@ class _Descent:
         self.pair_uav = problem.pair_active[bidx].any(axis=(0, 2))  # (M,)
         self.evals = 0
 
-    def _current(self) -> np.ndarray:
-        """Contributions of the current choices, shape (N, M, 3)."""
-        return self.T[self.rows[:, None], :, self.karr[None, :], self.idx]
+    def _local(self, rows: np.ndarray):
+        """Tables of the given rows: T (R, 3, M, n), unary (R, M, n), prior, idx, current."""
+        T = self.T[rows]
+        idx = self.idx[rows]
+        cur = T[np.arange(rows.size)[:, None], :, self.karr[None, :], idx]  # (R, M, 3)
+        return T, self.un[rows], self.prior[rows], idx, cur
 
-    def _pair_column(self, i: int) -> np.ndarray:
-        """``sum_k pair[b, i, k, :, s_k]`` for every row, shape (N, n)."""
-        g = self.p.pair[self.bidx[:, None], i, self.karr[None, :], :, self.idx]  # (N, M, n)
-        return g.sum(axis=1)
-
-    def _move(self, i: int, cur: np.ndarray):
-        """Violation and criterion of every candidate of UAV ``i``, others fixed: (N, n) each."""
-        tot = cur.sum(axis=1) + self.prior  # (N, 3)
-        S = (tot - cur[:, i])[:, :, None] + self.T[:, :, i, :]  # (N, 3, n)
-        f = fisher.criterion_from_sums(S[:, 0], S[:, 1], S[:, 2], self.p.criterion)
-        self.evals += self.n
+    def _move(self, i, rows, T, un, prior, idx, cur):
+        """Violation (or None if all zero) and criterion of UAV ``i``'s candidates: (R, n)."""
+        tot = cur.sum(axis=1) + prior  # (R, 3)
+        S = (tot - cur[:, i])[:, :, None] + T[:, :, i, :]  # (R, 3, n)
+        f = criterion_of_sums(S[:, 0], S[:, 1], S[:, 2], self.p.criterion)
+        self.evals += self.n * rows.size
         if self.pair_uav[i]:
-            return self.un[:, i, :] + self._pair_column(i), f
+            g = self.p.pair[self.bidx[rows][:, None], i, self.karr[None, :], :, idx]  # (R, M, n)
+            return un[:, i, :] + g.sum(axis=1), f
         if self.unary_active[i]:
-            return self.un[:, i, :], f
+            return un[:, i, :], f
         return None, f
 
     def best_responses(self) -> np.ndarray:
         """Every UAV's best candidate given the others (a Jacobi step), shape (N, M)."""
-        cur = self._current()
-        out = np.empty_like(self.idx)
+        rows = self.rows
+        T, un, prior, idx, cur = self._local(rows)
+        out = np.empty_like(idx)
         for i in range(self.M):
-            v, f = self._move(i, cur)
+            v, f = self._move(i, rows, T, un, prior, idx, cur)
             out[:, i] = np.argmin(f, axis=-1) if v is None else lex_argmin(v, f)
         return out
 
-    def sweep(self) -> bool:
-        """One Gauss-Seidel pass over the UAVs; True if any row changed."""
-        changed = False
-        cur = self._current()
-        rows = self.rows
+    def sweep(self, rows: np.ndarray) -> np.ndarray:
+        """One Gauss-Seidel pass over the UAVs for ``rows``; which of them changed (bool)."""
+        T, un, prior, idx, cur = self._local(rows)
+        r = np.arange(rows.size)
+        changed = np.zeros(rows.size, dtype=bool)
         for i in range(self.M):
-            v, f = self._move(i, cur)
-            si = self.idx[:, i]
+            v, f = self._move(i, rows, T, un, prior, idx, cur)
+            si = idx[:, i]
             if v is None:
                 j = np.argmin(f, axis=-1)
-                acc = f[rows, j] < f[rows, si]
+                acc = f[r, j] < f[r, si]
             else:
                 j = lex_argmin(v, f)
-                acc = lex_better(v[rows, j], f[rows, j], v[rows, si], f[rows, si])
+                acc = lex_better(v[r, j], f[r, j], v[r, si], f[r, si])
             if acc.any():
-                changed = True
-                self.idx[:, i] = np.where(acc, j, si)
-                cur[:, i] = self.T[rows, :, i, self.idx[:, i]]
+                changed |= acc
+                idx[:, i] = np.where(acc, j, si)
+                cur[:, i] = T[r, :, i, idx[:, i]]
+        self.idx[rows] = idx
         return changed
 
-    def pair_moves(self) -> bool:
-        """Joint moves of every pair with an active pairwise constraint; True if any changed."""
+    def pair_moves(self, allowed: np.ndarray) -> np.ndarray:
+        """Joint moves of every pair with an active pairwise constraint, for the ``allowed``
+        rows (bool, (N,)); which rows changed (N,)."""
         p = self.p
         M, n = self.M, self.n
-        changed = False
+        changed = np.zeros(self.rows.size, dtype=bool)
         for i in range(M - 1):
             for k in range(i + 1, M):
-                rows = np.nonzero(p.pair_active[self.bidx, i, k])[0]
+                rows = np.nonzero(allowed & p.pair_active[self.bidx, i, k])[0]
                 if rows.size == 0:
                     continue
                 b = self.bidx[rows]
@@ -127,7 +129,7 @@ class _Descent:
                 cur = T[np.arange(rows.size)[:, None], :, self.karr[None, :], idx]  # (R, M, 3)
                 other = cur.sum(axis=1) - cur[:, i] - cur[:, k] + self.prior[rows]
                 S = other[:, :, None, None] + T[:, :, i, :, None] + T[:, :, k, None, :]
-                f = fisher.criterion_from_sums(S[:, 0], S[:, 1], S[:, 2], p.criterion)
+                f = criterion_of_sums(S[:, 0], S[:, 1], S[:, 2], p.criterion)
                 f = f.reshape(rows.size, n * n)
                 keep = (self.karr != i) & (self.karr != k)
                 gi = p.pair[b[:, None], i, self.karr[None, keep], :, idx[:, keep]].sum(axis=1)
@@ -143,9 +145,9 @@ class _Descent:
                 r = np.arange(rows.size)
                 cur_flat = idx[:, i] * n + idx[:, k]
                 acc = lex_better(v[r, j], f[r, j], v[r, cur_flat], f[r, cur_flat])
-                self.evals += n * n
+                self.evals += n * n * rows.size
                 if acc.any():
-                    changed = True
+                    changed[rows[acc]] = True
                     self.idx[rows[acc], i] = j[acc] // n
                     self.idx[rows[acc], k] = j[acc] % n
         return changed
@@ -158,6 +160,7 @@ def solve_fast(
     max_sweeps: int = 30,
     max_rounds: int = 4,
     random_starts: int = 0,
+    pair_starts: int = 2,
     rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, int]:
     """Coordinate descent with restarts and pair moves (see the module docstring).
@@ -173,14 +176,15 @@ def solve_fast(
         Cap on (sweeps, pair moves) rounds.
     random_starts : int
         Extra uniformly random starts (needs ``rng``); used for reference solutions.
+    pair_starts : int
+        Pair moves are tried from this many of each state's best descents.
     rng : numpy.random.Generator, optional
 
     Returns
     -------
     index : ndarray of int, shape (B, M)
     n_evaluations : int
-        Criterion evaluations per state (upper bound: pair moves count as if every start
-        needed them).
+        Criterion evaluations per state (all starts, sweeps and pair moves).
     """
     B, M, n = problem.shape
     center = np.full((B, M), n // 2, dtype=np.int64)
@@ -200,13 +204,25 @@ def solve_fast(
     R = starts.shape[1]
     bidx = np.repeat(np.arange(B), R)
     d = _Descent(problem, bidx, starts.reshape(B * R, M))
+    live = d.rows
     for _ in range(max_rounds):
+        # a row that no UAV changed in a whole sweep is a coordinate-wise fixed point
         for _ in range(max_sweeps):
-            if not d.sweep():
+            live = live[d.sweep(live)]
+            if live.size == 0:
                 break
-        if not d.pair_uav.any() or not d.pair_moves():
+        if not d.pair_uav.any():
+            break
+        # pair moves for the best `pair_starts` starts of each state only
+        v, f = problem.evaluate(d.idx.reshape(B, R, M))
+        kv, kf = rank_key(v, f)
+        order = np.lexsort((kf, kv), axis=-1)[:, :pair_starts]
+        allowed = np.zeros((B, R), dtype=bool)
+        np.put_along_axis(allowed, order, True, axis=-1)
+        live = np.nonzero(d.pair_moves(allowed.reshape(-1)))[0]
+        if live.size == 0:
             break
     idx = d.idx.reshape(B, R, M)
     v, f = problem.evaluate(idx)
     j = lex_argmin(v, f)
-    return idx[np.arange(B), j], d.evals * R
+    return idx[np.arange(B), j], (d.evals + jd.evals) // max(B, 1)

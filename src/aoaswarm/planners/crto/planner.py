@@ -37,7 +37,7 @@ _TABLE_ELEMENTS = 1 << 23
 _SOLVER_OPTIONS = {
     "exhaustive": (),
     "evolutionary": ("population", "generations", "elite", "crossover", "mutation"),
-    "fast": ("spread_starts", "max_sweeps", "max_rounds", "random_starts"),
+    "fast": ("spread_starts", "max_sweeps", "max_rounds", "random_starts", "pair_starts"),
 }
 _FLOAT_OPTIONS = ("crossover", "mutation")
 _PLANNER_OPTIONS = (
@@ -134,7 +134,7 @@ def optimize_headings(
     options : mapping, optional
         Solver settings: evolutionary ``population``, ``generations``, ``elite``,
         ``crossover``, ``mutation``; fast ``spread_starts``, ``max_sweeps``, ``max_rounds``,
-        ``random_starts``.
+        ``random_starts``, ``pair_starts``.
 
     Returns
     -------

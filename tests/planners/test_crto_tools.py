@@ -64,3 +64,29 @@ def test_plot_decision_times(small_bench):
     plt.close(fig)
     with pytest.raises(ValueError, match=r"rows need 'uavs'"):
         plot_decision_times([{"uavs": 2}])
+
+
+def test_parse_uavs():
+    from aoaswarm.planners.crto.bench import parse_uavs
+
+    assert parse_uavs("2..8") == [2, 3, 4, 5, 6, 7, 8]
+    assert parse_uavs("3-4") == [3, 4]
+    assert parse_uavs("2,5") == [2, 5]
+    assert parse_uavs(range(2, 4)) == [2, 3]
+    assert parse_uavs(6) == [6]
+    for bad in ("two..8", "8..2", "0", "2,x"):
+        with pytest.raises(ValueError, match=r"`uavs`"):
+            parse_uavs(bad)
+
+
+def test_bench_cli_quick_json(capsys):
+    import json
+
+    from aoaswarm.cli.main import main
+
+    assert main(["bench", "crto", "--quick", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    rows = out["crto"]
+    assert {r["uavs"] for r in rows} == {2, 3, 4}
+    assert {r["solver"] for r in rows} == {"exhaustive", "evolutionary", "fast"}
+    assert all(isinstance(r["decision_time_s"], float) for r in rows)

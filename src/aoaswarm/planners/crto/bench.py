@@ -16,6 +16,9 @@ Usage::
 
     from aoaswarm.planners.crto.bench import bench_crto
     bench_crto(uavs=range(2, 9))  # {"crto": [{"uavs": 2, "solver": "fast", ...}, ...]}
+
+``aoaswarm bench crto --json`` runs :func:`crto_benchmark` (registered in
+:mod:`aoaswarm.experiments.bench`), which returns the list of rows.
 """
 
 from __future__ import annotations
@@ -118,7 +121,7 @@ def bench_crto(
         ``{"crto": [{"uavs", "solver", "decision_time_s", "gap", "gap_max", "reference",
         "states", "n_headings"}, ...]}``.
     """
-    sizes = [positive_int("uavs", m) for m in uavs]
+    sizes = parse_uavs(uavs)
     solvers = list(solvers)
     for s in solvers:
         if s not in SOLVERS:
@@ -182,6 +185,42 @@ def bench_crto(
                     f"(vs {r['reference']}, {r['states']} states)"
                 )
     return {"crto": rows}
+
+
+def parse_uavs(value) -> list[int]:
+    """Swarm sizes from ``"2..8"``, ``"2-8"``, ``"2,3,5"``, an int or an iterable of ints."""
+    bad = f"`uavs` must look like 2..8 or 2,3,5, got {value!r}"
+    if isinstance(value, str):
+        text = value.strip()
+        for sep in ("..", "-"):
+            if sep in text:
+                lo, _, hi = text.partition(sep)
+                try:
+                    a, b = int(lo), int(hi)
+                except ValueError:
+                    raise ValueError(bad) from None
+                if b < a:
+                    raise ValueError(f"`uavs` range is empty: {value!r}")
+                return [positive_int("uavs", m) for m in range(a, b + 1)]
+        try:
+            return [positive_int("uavs", int(t)) for t in text.split(",")]
+        except ValueError:
+            raise ValueError(bad) from None
+    if isinstance(value, int | np.integer):
+        return [positive_int("uavs", value)]
+    return [positive_int("uavs", m) for m in value]
+
+
+def crto_benchmark(*, uavs="2..8", quick: bool = False, **kwargs) -> list[dict]:
+    """Registry entry (``aoaswarm bench crto``): the rows of :func:`bench_crto`.
+
+    ``quick``: M = 2..4, 11 headings, two states, one repetition (a smoke test).
+    """
+    if quick:
+        opts = {"n_headings": 11, "states": 2, "exhaustive_states": 2, "repeats": 1}
+        kwargs = {**opts, **kwargs}
+        uavs = "2..4" if uavs == "2..8" else uavs
+    return bench_crto(uavs=parse_uavs(uavs), **kwargs)["crto"]
 
 
 def _best_of_restarts(args, rng: np.random.Generator):

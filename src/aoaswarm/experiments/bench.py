@@ -20,12 +20,14 @@ import numpy as np
 BENCHMARKS: dict[str, str] = {
     "fisher": "aoaswarm.experiments.bench:bench_fisher",
     "estimators": "aoaswarm.estimators.bench:bench_estimators",
+    "crto": "aoaswarm.planners.crto.bench:crto_benchmark",
 }
 
 #: name -> keyword arguments of a small run (``--quick``)
 QUICK: dict[str, dict] = {
     "fisher": {"configs": 20_000, "reference_configs": 5_000, "repeats": 1},
     "estimators": {"quick": True},
+    "crto": {"quick": True},
 }
 
 #: issue 2 target for :func:`bench_fisher` on one core

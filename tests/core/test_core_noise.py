@@ -97,3 +97,26 @@ def test_immutable():
         n.a = 0.5
     m = dataclasses.replace(n, snr0=100.0)
     assert m.snr0 == 100.0 and n.snr0 == 10.0
+
+
+@pytest.mark.parametrize("vt", [True, False])
+def test_sum_terms_fused_form_matches_coefficients_and_is_batch_independent(vt):
+    rng = np.random.default_rng(4)
+    fast = RangeDependentNoise(a=0.03, snr0=20.0, r0=800.0)
+    slow = GenericRangeNoise(0.03, 20.0, 800.0)
+    r = np.concatenate([rng.uniform(900, 3e4, 50), rng.uniform(1, 700, 50)])
+    r2 = r * r
+    c1, w1 = fast.sum_terms(r2, variance_term=vt)
+    c2, w2 = slow.sum_terms(r2, variance_term=vt)  # base class: from information_terms
+    np.testing.assert_allclose(c1, c2, rtol=1e-13)
+    np.testing.assert_allclose(w1, w2, rtol=1e-13)
+    # each element has the same bits alone, in an all-far, all-near or mixed array
+    for k in (0, 75):
+        alone = fast.sum_terms(r2[k : k + 1], variance_term=vt)
+        same_side = fast.sum_terms(r2[:50] if k < 50 else r2[50:], variance_term=vt)
+        j = k if k < 50 else k - 50
+        for a, b, m in zip(alone, same_side, (c1, w1), strict=True):
+            assert a[0] == b[j] == m[k]
+    c3, w3 = ConstantNoise(sigma=0.1).sum_terms(r2)
+    np.testing.assert_allclose(c3, 1 / (0.01 * r2))
+    np.testing.assert_allclose(w3, -c3 / r2)

@@ -129,29 +129,25 @@ def _rowsum(a):
     return a[0]
 
 
-def _sums(dx, dy, noise, variance_term, *, check=False, offset=0, batch=None):
-    r"""Per-sample :math:`(C, X, Y)` from receiver-major offsets ``(M, ...)`` (the hot kernel).
+def _sums(dx, dy, noise, variance_term, *, check=False):
+    r"""Per-sample :math:`(C, X, Y)` and :math:`r^2` from receiver-major offsets ``(M, ...)``.
 
-    Every operation is elementwise on contiguous rows, and the sums over receivers run in a
-    fixed order (never BLAS), so a configuration gives bit-identical sums in any batch or
-    chunk (serial and parallel runs agree exactly). ``check`` raises for a zero range.
+    The hot kernel. Every operation is elementwise on contiguous rows, and the sums over
+    receivers follow a fixed order (never BLAS), so a configuration gives bit-identical sums
+    in any batch or chunk (serial and parallel runs agree exactly). ``check`` raises for a
+    zero range; ``dx`` is overwritten.
     """
     dx2 = dx * dx
     dy2 = dy * dy
     r2 = dx2 + dy2
     if check and not r2.all():
-        _raise_on_emitter(r2, rows=True, offset=offset, batch=batch)
-    g, h = noise.information_terms(r2, variance_term=variance_term)
-    if h is None:
-        c, w = g, -g
-    else:
-        c, w = g + h, h - g
-    w /= r2  # w = d / r^2
+        _raise_on_emitter(r2, rows=True)
+    c, w = noise.sum_terms(r2, variance_term=variance_term)  # w = d / r^2
     dx2 -= dy2
     dx2 *= w  # d cos(2 phi)
     dx *= dy
-    dx *= w  # d sin(2 phi) / 2  (dx is a private buffer)
-    return _rowsum(c), _rowsum(dx2), 2.0 * _rowsum(dx)
+    dx *= w  # d sin(2 phi) / 2
+    return _rowsum(c), _rowsum(dx2), 2.0 * _rowsum(dx), r2
 
 
 def coefficients(sensors, emitter, noise, *, samples=1, variance_term=True, check=True):
@@ -201,11 +197,11 @@ def information_sums(sensors, emitter, noise, *, samples=1, variance_term=True, 
         _check_noise(noise)
         samples = positive_int("samples", samples)
         dx, dy = _offsets_rows(*_validated(sensors, emitter))
-        C, X, Y = _sums(dx, dy, noise, variance_term, check=True)
+        C, X, Y, _ = _sums(dx, dy, noise, variance_term, check=True)
     else:
         s, t = np.asarray(sensors, dtype=np.float64), np.asarray(emitter, dtype=np.float64)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            C, X, Y = _sums(*_offsets_rows(s, t), noise, variance_term)
+            C, X, Y, _ = _sums(*_offsets_rows(s, t), noise, variance_term)
     if samples != 1:
         C, X, Y = samples * C, samples * X, samples * Y
     return C, X, Y
@@ -458,16 +454,17 @@ def trace_crlb_chunked(
         dx, dy = buf_x[:, :n], buf_y[:, :n]
         np.subtract(t[sl, 0], s[sl, :, 0].T, out=dx)
         np.subtract(t[sl, 1], s[sl, :, 1].T, out=dy)
-        if check:
-            with np.errstate(invalid="ignore", over="ignore"):  # NaN/inf input: raised below
-                C, X, Y = _sums(dx, dy, noise, variance_term, check=True, offset=i, batch=batch)
-            if not (np.isfinite(C).all() and np.isfinite(X).all() and np.isfinite(Y).all()):
-                as_float_array("sensors", s[sl])
-                as_float_array("emitter", t[sl])
-        else:
-            with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-                C, X, Y = _sums(dx, dy, noise, variance_term)
-        if n_samples != 1:
-            C, X, Y = n_samples * C, n_samples * X, n_samples * Y
-        out[sl] = criterion_from_sums(C, X, Y, criterion)
+        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+            C, X, Y, r2 = _sums(dx, dy, noise, variance_term)
+            if n_samples != 1:
+                C, X, Y = n_samples * C, n_samples * X, n_samples * Y
+            res = criterion_from_sums(C, X, Y, criterion)
+        # a zero range or NaN/inf input always makes the criterion non-finite, so the inputs
+        # are inspected only for chunks with an infinite (singular or invalid) entry
+        if check and not np.isfinite(res).all():
+            if not r2.all():
+                _raise_on_emitter(r2, rows=True, offset=i, batch=batch)
+            as_float_array("sensors", s[sl])
+            as_float_array("emitter", t[sl])
+        out[sl] = res
     return out.reshape(batch)

@@ -55,6 +55,18 @@ class NoiseModel:
         g = 1.0 / (self.variance(r) * r2)
         return g, (self.range_information(r) if variance_term else None)
 
+    def sum_terms(self, r2, *, variance_term=True):
+        r"""Hot-path hook of the FIM sums: :math:`(c, w)` with :math:`c = g + h`,
+        :math:`w = d / r^2 = (h - g)/r^2`, from :meth:`information_terms`.
+
+        Subclasses may override it with a fused closed form; it must give each element the
+        same bits whatever the other elements of ``r2`` are.
+        """
+        g, h = self.information_terms(r2, variance_term=variance_term)
+        if h is None:
+            return g, -g / r2
+        return g + h, (h - g) / r2
+
 
 @dataclass(frozen=True)
 class RangeDependentNoise(NoiseModel):
@@ -124,6 +136,34 @@ class RangeDependentNoise(NoiseModel):
             return u * (1.0 / self.floor), None
         g = u * np.where(far, u * (1.0 / self.beta), 1.0 / self.floor)
         return g, (np.where(far, 2.0 * u, 0.0) if variance_term else None)
+
+    def sum_terms(self, r2, *, variance_term=True):
+        r"""Fused :math:`(c, w = d/r^2)`: beyond :math:`r_0`, with :math:`u = 1/r^2` and
+        :math:`q = u/\beta`, :math:`c = (q + 2) u` and :math:`w = (2 - q) u^2` (or
+        :math:`c = q u`, :math:`w = -c u` without the variance term); within,
+        :math:`c = u / \mathrm{floor}`, :math:`w = -c u`.
+        """
+        r2 = np.asarray(r2, dtype=np.float64)
+        u = 1.0 / r2
+        far = r2 > self.r0 * self.r0
+        all_far = far.all()
+        if all_far or far.any():
+            q = u * (1.0 / self.beta)
+            if variance_term:
+                c_far = (q + 2.0) * u
+                w_far = (2.0 - q) * u
+                w_far *= u
+            else:
+                c_far = q * u
+                w_far = -c_far * u
+            if all_far:
+                return c_far, w_far
+        c_near = u * (1.0 / self.floor)
+        w_near = -c_near * u
+        if not far.any():
+            return c_near, w_near
+        # every branch evaluates the same expressions, so results do not depend on the batch
+        return np.where(far, c_far, c_near), np.where(far, w_far, w_near)
 
 
 @dataclass(frozen=True)

@@ -32,6 +32,7 @@ def test_bench_structure(small_bench):
     }
     for r in rows:
         assert r["decision_time_s"] > 0.0 and np.isfinite(r["decision_time_s"])
+        assert 0.0 < r["decision_cpu_s"] < 10.0
         assert 0.0 <= r["gap"] <= r["gap_max"]
         assert r["reference"] == ("exhaustive" if r["uavs"] == 2 else "best_of_restarts")
     ex = next(r for r in rows if r["solver"] == "exhaustive")

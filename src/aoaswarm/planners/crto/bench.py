@@ -6,7 +6,8 @@ central node would, by each solver. Reported per (M, solver):
 
 - ``decision_time_s``: median over the states of the wall time of one single-swarm
   decision (each the fastest of ``repeats`` tries, which discounts other load on a shared
-  machine);
+  machine); ``decision_cpu_s`` the same in CPU time of the calling thread (what one
+  uncontended core would take);
 - ``gap``: mean relative criterion excess :math:`f/f^\star - 1` over the reference
   :math:`f^\star`, the exhaustive optimum where :math:`n^M` is within ``max_joint``, else the
   best of the fast solver with many random restarts and a long GA run (``reference``
@@ -66,13 +67,15 @@ def bench_states(rng: np.random.Generator, n_states: int, n_uavs: int):
     return pos, head, est
 
 
-def _time_one(fn, repeats: int) -> tuple[float, object]:
-    times, out = [], None
+def _time_one(fn, repeats: int) -> tuple[float, float, object]:
+    """Fastest wall and CPU (this thread) time of ``repeats`` calls, and the last result."""
+    wall, cpu, out = np.inf, np.inf, None
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        w0, c0 = time.perf_counter(), time.thread_time()
         out = fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.min(times)), out
+        wall = min(wall, time.perf_counter() - w0)
+        cpu = min(cpu, time.thread_time() - c0)
+    return float(wall), float(cpu), out
 
 
 def _relative_gap(sol, ref) -> np.ndarray:
@@ -118,8 +121,8 @@ def bench_crto(
     Returns
     -------
     dict
-        ``{"crto": [{"uavs", "solver", "decision_time_s", "gap", "gap_max", "reference",
-        "states", "n_headings"}, ...]}``.
+        ``{"crto": [{"uavs", "solver", "decision_time_s", "decision_cpu_s", "gap",
+        "gap_max", "reference", "states", "n_headings"}, ...]}``.
     """
     sizes = parse_uavs(uavs)
     solvers = list(solvers)
@@ -136,6 +139,7 @@ def bench_crto(
         n_states = min(S, positive_int("exhaustive_states", exhaustive_states)) if exact else S
         pos, head, est = bench_states(rng, n_states, M)
         timings: dict[str, list[float]] = {s: [] for s in solvers}
+        cpu: dict[str, list[float]] = {s: [] for s in solvers}
         sols: dict[str, list] = {s: [] for s in solvers}
         refs = []
         for b in range(n_states):
@@ -145,13 +149,14 @@ def bench_crto(
                     continue
                 reps = 1 if s == "exhaustive" else repeats
                 ga_rng = np.random.default_rng([seed, M, b])
-                t, sol = _time_one(
+                t, c, sol = _time_one(
                     lambda s=s, g=ga_rng, a=args: optimize_headings(
                         *a, solver=s, rng=g, max_joint=max_joint
                     ),
                     reps,
                 )
                 timings[s].append(t)
+                cpu[s].append(c)
                 sols[s].append(sol)
             if exact:
                 ref = (
@@ -171,6 +176,7 @@ def bench_crto(
                     "uavs": M,
                     "solver": s,
                     "decision_time_s": float(np.median(timings[s])),
+                    "decision_cpu_s": float(np.median(cpu[s])),
                     "gap": float(np.mean(gaps)),
                     "gap_max": float(np.max(gaps)),
                     "reference": "exhaustive" if exact else "best_of_restarts",

@@ -6,6 +6,11 @@ import pytest
 
 import aoaswarm as aw
 from aoaswarm.estimators import measure, ml
+from aoaswarm.estimators.bench import (
+    BEARING_GEOMETRIES,
+    EFFICIENCY_GEOMETRIES,
+    PAPER_START,
+)
 from aoaswarm.estimators.ml import _Problem
 
 NOISE = aw.RangeDependentNoise()
@@ -13,40 +18,10 @@ N = 50
 X = np.array([0.0, 0.0])
 
 
-def _stack(starts, headings, steps, speed=100.0):
-    """Sensors of ``steps`` steps of UAVs flying straight, stacked along M."""
-    t = np.arange(steps)[:, None, None] * speed
-    u = np.stack([np.cos(headings), np.sin(headings)], -1)[None]
-    return (np.asarray(starts)[None] + t * u).reshape(-1, 2)
-
-
-PAPER = np.array([[-9600.0, -5000.0], [-10000.0, -5000.0], [-10000.0, -5400.0]])
-GEOMETRIES = {
-    # three sensors around the emitter at ~5 km
-    "triangle": np.array([[-4000.0, -3000.0], [3000.0, -4000.0], [500.0, 4500.0]]) + 200.0,
-    # the paper's optimal two-UAV geometry (90 degrees) at 3 km
-    "orthogonal": np.array([[-3000.0, 0.0], [0.0, -3000.0]]),
-    # three UAVs over 10 steps, fanning out at 4-5 km
-    "fan-10-steps": _stack(
-        [[-4000.0, -2000.0], [-4200.0, 0.0], [-4000.0, 2000.0]], np.array([-1.2, 0.0, 1.2]), 10
-    ),
-    # the paper's start: 3 UAVs within 400 m, 11 km away, bearings within 2 degrees
-    "paper-first-step": PAPER,
-    "paper-10-steps": _stack(PAPER, np.array([np.pi / 2, 3 * np.pi / 4, -np.pi / 4]), 10),
-    # narrow aperture: 4 sensors over 2 km at 8 km, 5 steps
-    "narrow-5-steps": _stack(
-        [[-8000.0, y] for y in (-1000.0, -300.0, 300.0, 1000.0)], np.full(4, 0.927), 5
-    ),
-}
-BEARING_CASES = ["triangle", "orthogonal", "fan-10-steps"]
-FULL_CASES = [
-    "triangle",
-    "orthogonal",
-    "fan-10-steps",
-    "paper-first-step",
-    "paper-10-steps",
-    "narrow-5-steps",
-]
+PAPER = PAPER_START
+GEOMETRIES = EFFICIENCY_GEOMETRIES
+BEARING_CASES = list(BEARING_GEOMETRIES)
+FULL_CASES = list(EFFICIENCY_GEOMETRIES)
 
 
 def _efficiency(err, crlb):

@@ -7,8 +7,8 @@
 - ``ekf_updates_per_s``: scalar sensor updates per second of the batched EKF (static
   emitter, 10000 runs x 3 sensors; target >= 1e6 on one core), with CPU-time and
   constant-velocity variants;
-- ``ml_efficiency_bearing`` / ``ml_efficiency_full``: RMSE / sqrt(tr CRLB) of ML over
-  4000 trials (without / with the variance term), a sanity figure next to the tests;
+- ``ml_efficiency``: per geometry, RMSE / sqrt(tr CRLB) of ML over 4000 trials,
+  ``"bearing"`` (bound without the variance term) and ``"full"`` (with it);
 - ``ekf_rmse_m`` / ``plkf_rmse_m``: final RMSE of the two filters on the same 500 runs x
   200 steps (static emitter, three sensors circling at 4 km), with the accumulated CRLB;
 - ``paper_start``: EKF, iterated EKF and PLKF started by ``initial_estimate`` at the
@@ -25,6 +25,79 @@ import time
 import numpy as np
 
 TARGET_UPDATES_PER_S = 1e6
+
+
+def stacked_paths(starts, headings, steps, speed=100.0):
+    """Sensors of ``steps`` steps of UAVs flying straight from ``starts`` (M, 2) at
+    ``headings`` (M,) [rad], stacked along the sensor axis: ``(steps * M, 2)``."""
+    t = np.arange(steps)[:, None, None] * speed
+    u = np.stack([np.cos(headings), np.sin(headings)], -1)[None]
+    return (np.asarray(starts, dtype=np.float64)[None] + t * u).reshape(-1, 2)
+
+
+PAPER_START = np.array([[-9600.0, -5000.0], [-10000.0, -5000.0], [-10000.0, -5400.0]])
+
+#: geometries of the ML efficiency checks (emitter at the origin); the tests use them too
+EFFICIENCY_GEOMETRIES = {
+    # three sensors around the emitter at ~5 km
+    "triangle": np.array([[-4000.0, -3000.0], [3000.0, -4000.0], [500.0, 4500.0]]) + 200.0,
+    # the paper's optimal two-UAV geometry (90 degrees) at 3 km
+    "orthogonal": np.array([[-3000.0, 0.0], [0.0, -3000.0]]),
+    # three UAVs over 10 steps, fanning out at 4-5 km
+    "fan-10-steps": stacked_paths(
+        [[-4000.0, -2000.0], [-4200.0, 0.0], [-4000.0, 2000.0]], np.array([-1.2, 0.0, 1.2]), 10
+    ),
+    # the paper's start: 3 UAVs within 400 m, 11 km away, bearings within 2 degrees
+    "paper-first-step": PAPER_START,
+    "paper-10-steps": stacked_paths(
+        PAPER_START, np.array([np.pi / 2, 3 * np.pi / 4, -np.pi / 4]), 10
+    ),
+    # narrow aperture: 4 sensors over 2 km at 8 km, 5 steps
+    "narrow-5-steps": stacked_paths(
+        [[-8000.0, y] for y in (-1000.0, -300.0, 300.0, 1000.0)], np.full(4, 0.927), 5
+    ),
+}
+#: where the bearing-only ML is in its asymptotic regime at N = 50
+BEARING_GEOMETRIES = ("triangle", "orthogonal", "fan-10-steps")
+
+
+def ml_efficiencies(*, trials: int = 4000, seed: int = 1) -> dict:
+    """RMSE / sqrt(tr CRLB) of ML per geometry: ``"bearing"`` against the CRLB without the
+    variance term, ``"full"`` against the CRLB with it (N = 50, paper noise). Also the
+    sampling standard error of each figure under efficiency (see the tests)."""
+    from ..core import fisher
+    from ..core.noise import RangeDependentNoise
+    from .measurement import measure
+    from .ml import ml
+
+    noise, n, x = RangeDependentNoise(), 50, np.zeros(2)
+    out = {}
+    for name, s in EFFICIENCY_GEOMETRIES.items():
+        m = measure(
+            np.broadcast_to(s, (trials, *s.shape)),
+            x,
+            noise,
+            samples=n,
+            rng=np.random.default_rng(seed),
+        )
+        row = {}
+        for model, vt in (("bearing", False), ("full", True)):
+            if model == "bearing" and name not in BEARING_GEOMETRIES:
+                continue
+            r = ml(s, m.mean, noise=noise, samples=n, model=model, scatter=m.scatter)
+            C = fisher.crlb(s, x, noise, samples=n, variance_term=vt)
+            mse = np.mean(np.sum((r.x - x) ** 2, -1))
+            se = np.sqrt(2 * np.trace(C @ C) / trials) / np.trace(C) / 2
+            row[model] = float(np.sqrt(mse / np.trace(C)))
+            row[f"{model}_se"] = float(se)
+        row["bound_m_without_variance_term"] = float(
+            np.sqrt(fisher.trace_crlb(s, x, noise, samples=n, variance_term=False))
+        )
+        row["bound_m_with_variance_term"] = float(
+            np.sqrt(fisher.trace_crlb(s, x, noise, samples=n, variance_term=True))
+        )
+        out[name] = row
+    return out
 
 
 def _timed(fn, repeats=1):
@@ -103,16 +176,8 @@ def bench_estimators(*, runs: int = 1000, steps: int = 200, seed: int = 0, quick
     out["ekf_target_updates_per_s"] = TARGET_UPDATES_PER_S
     out["ekf_within_target"] = out["ekf_updates_per_s"] >= TARGET_UPDATES_PER_S
 
-    # -- ML efficiency (triangle at ~5 km, 4000 trials) ------------------------------------
-    T = 400 if quick else 4000
-    tri = np.array([[-4000.0, -3000.0], [3000.0, -4000.0], [500.0, 4500.0]]) + 200.0
-    mt = measure(np.broadcast_to(tri, (T, 3, 2)), x, noise, samples=n, rng=rng)
-    for model, vt in (("bearing", False), ("full", True)):
-        r = ml(tri, mt.mean, noise=noise, samples=n, model=model, scatter=mt.scatter)
-        rmse = np.sqrt(np.mean(np.sum((r.x - x) ** 2, -1)))
-        out[f"ml_efficiency_{model}"] = float(
-            rmse / np.sqrt(fisher.trace_crlb(tri, x, noise, samples=n, variance_term=vt))
-        )
+    # -- ML efficiency per geometry (4000 trials each) ---------------------------------------
+    out["ml_efficiency"] = ml_efficiencies(trials=400 if quick else 4000)
 
     # -- EKF vs PLKF on the same runs ----------------------------------------------------------
     R, K = (50, 50) if quick else (500, 200)

@@ -109,6 +109,7 @@ def test_one_update_matches_stonesoup(x, sensor):
     assert tol < 0.1
 
 
+@pytest.mark.slow
 def test_200_step_cv_track_matches_stonesoup():
     """Constant-velocity emitter, three circling sensors, 200 steps of 3 sequential updates.
 

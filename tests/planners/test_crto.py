@@ -416,3 +416,15 @@ def test_hot_path_criterion_equals_fisher(criterion):
     np.testing.assert_array_equal(np.isinf(got), np.isinf(want))
     assert np.isinf(got[:20]).all()
     np.testing.assert_allclose(got[~np.isinf(want)], want[~np.isinf(want)], rtol=1e-12)
+
+
+def test_accumulated_planner_tolerates_infinite_information():
+    rng = np.random.default_rng(6)
+    ctx = make_context(9)
+    pos, head, est = random_states(rng, 3, 2)
+    info = np.zeros((3, 2, 2))
+    info[1] = np.inf  # singular estimator covariance in run 1
+    p = CRTOPlanner(objective="accumulated", solver="exhaustive")
+    u = p.plan(SwarmView(positions=pos, headings=head, estimate=est, info=info), ctx, rng)
+    inst = optimize_headings(pos, head, est, ctx, solver="exhaustive")
+    np.testing.assert_array_equal(u, inst.headings)

@@ -250,7 +250,8 @@ class CRTOPlanner(Planner):
     Parameters
     ----------
     objective : {"instantaneous", "accumulated"}
-        Accumulated uses ``view.info`` as :math:`J_{acc}(k)`.
+        Accumulated uses ``view.info`` as :math:`J_{acc}(k)` (runs whose information is not
+        finite, from a singular estimator covariance, plan instantaneously).
     criterion : {"trace", "det", "max_eig"}
     solver : {"exhaustive", "evolutionary", "fast"}
     n_headings : int, optional
@@ -364,9 +365,14 @@ class CRTOPlanner(Planner):
     def plan(self, view: SwarmView, context: PlanningContext, rng: np.random.Generator):
         """Next headings ``(B, M)`` for every run (see :func:`optimize_headings`)."""
         t0 = time.perf_counter()
-        sol = self.solve(
-            view.positions, view.headings, view.estimate, context, info=view.info, rng=rng
-        )
+        info = view.info
+        if self.objective == "accumulated" and info is not None:
+            # a singular estimator covariance gives infinite information: no prior to use
+            info = np.asarray(info, dtype=np.float64)
+            bad = ~np.all(np.isfinite(info), axis=(-2, -1))
+            if bad.any():
+                info = np.where(bad[..., None, None], 0.0, info)
+        sol = self.solve(view.positions, view.headings, view.estimate, context, info=info, rng=rng)
         self._wall_s += time.perf_counter() - t0
         self._states += int(np.prod(sol.value.shape, dtype=np.int64))
         self._calls += 1

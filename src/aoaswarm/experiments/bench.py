@@ -21,6 +21,7 @@ BENCHMARKS: dict[str, str] = {
     "fisher": "aoaswarm.experiments.bench:bench_fisher",
     "estimators": "aoaswarm.estimators.bench:bench_estimators",
     "crto": "aoaswarm.planners.crto.bench:crto_benchmark",
+    "sim": "aoaswarm.sim.bench:bench_sim",
 }
 
 #: name -> keyword arguments of a small run (``--quick``)
@@ -28,6 +29,7 @@ QUICK: dict[str, dict] = {
     "fisher": {"configs": 20_000, "reference_configs": 5_000, "repeats": 1},
     "estimators": {"quick": True},
     "crto": {"quick": True},
+    "sim": {"runs": 20, "steps": 20, "trace_memory": False},
 }
 
 #: issue 2 target for :func:`bench_fisher` on one core

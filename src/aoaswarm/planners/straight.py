@@ -19,6 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.angles import wrap_pi
+from ..dynamics.kinematics import candidate_headings
 from .base import Planner, PlanningContext, SwarmView
 
 #: violations within this many metres are treated as equal (ties go to the bearing)
@@ -64,7 +65,6 @@ class StraightLinePlanner(Planner):
         delta = wrap_pi(beta - u)  # turn needed to face the estimate
         direct = wrap_pi(u + np.clip(delta, -c.u_max, c.u_max))
         n = self.n_headings or context.n_headings
-        offsets = np.linspace(-c.u_max, c.u_max, n) if n > 1 else np.zeros(1)
         out = np.empty((B, M))
         chosen = np.empty((B, M, 2))
         for i in range(M):
@@ -78,12 +78,12 @@ class StraightLinePlanner(Planner):
                 # so only rows where it violates a constraint need the whole candidate set
                 h, p = self._least_violation(
                     u[bad, i],
-                    delta[bad, i],
+                    beta[bad, i],
                     direct[bad, i],
                     pos[bad, i],
                     est[bad, i],
                     chosen[bad, :i],
-                    offsets,
+                    n,
                     step,
                     c,
                 )
@@ -91,14 +91,11 @@ class StraightLinePlanner(Planner):
         return out
 
     @staticmethod
-    def _least_violation(u, delta, direct, pos, est, others, offsets, step, c):
+    def _least_violation(u, beta, direct, pos, est, others, n, step, c):
         """Least-violation candidate (ties: nearest the estimate's bearing), rows ``(R,)``."""
-        cand = np.concatenate([direct[:, None], u[:, None] + offsets], axis=-1)  # (R, n+1)
-        miss = np.empty_like(cand)
-        miss[:, 0] = np.maximum(np.abs(delta) - c.u_max, 0.0)
-        x = offsets - delta[:, None]  # candidate minus bearing, within (-pi - u_max, pi + u_max]
-        x = np.where(x > np.pi, x - 2 * np.pi, np.where(x <= -np.pi, x + 2 * np.pi, x))
-        miss[:, 1:] = np.abs(x)
+        grid = candidate_headings(u, u_max=c.u_max, n_headings=n)  # (R, n)
+        cand = np.concatenate([direct[:, None], grid], axis=-1)  # (R, n+1)
+        miss = np.abs(wrap_pi(cand - beta[:, None]))
         nxt = np.empty((*cand.shape, 2))
         nxt[..., 0] = pos[:, None, 0] + step * np.cos(cand)
         nxt[..., 1] = pos[:, None, 1] + step * np.sin(cand)

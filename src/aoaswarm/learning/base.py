@@ -25,7 +25,8 @@ from __future__ import annotations
 
 import itertools
 import json
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
+from functools import cached_property
 
 import numpy as np
 
@@ -139,14 +140,16 @@ class PolicySpec:
     def layer_sizes(self) -> tuple[int, ...]:
         return (self.n_features, *self.hidden, self.n_outputs)
 
-    @property
+    @cached_property
     def turn_offsets(self) -> np.ndarray:
-        """Candidate turns ``linspace(-u_max, u_max, n_headings)`` [rad]."""
-        return np.linspace(-self.u_max, self.u_max, self.n_headings)
+        """Candidate turns ``linspace(-u_max, u_max, n_headings)`` [rad] (read-only)."""
+        t = np.linspace(-self.u_max, self.u_max, self.n_headings)
+        t.flags.writeable = False
+        return t
 
     # -- (de)serialization ----------------------------------------------------------------
     def to_dict(self) -> dict:
-        d = asdict(self)
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
         d["hidden"] = list(self.hidden)
         return d
 

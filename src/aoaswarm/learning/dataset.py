@@ -25,7 +25,7 @@ import hashlib
 import json
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, replace
 
 import numpy as np
 
@@ -73,6 +73,28 @@ def context_to_dict(context: PlanningContext) -> dict:
     }
 
 
+def context_from_dict(d: dict) -> PlanningContext:
+    """Inverse of :func:`context_to_dict` (``ValueError`` for an unknown noise model)."""
+    from ..core.noise import ConstantNoise
+
+    try:
+        nd = dict(d["noise"])
+        kind = nd.pop("type")
+        noises = {"RangeDependentNoise": RangeDependentNoise, "ConstantNoise": ConstantNoise}
+        if kind not in noises:
+            raise ValueError(f"unknown noise model {kind!r} in the metadata")
+        return PlanningContext(
+            speed=float(d["speed"]),
+            dt=float(d["dt"]),
+            constraints=Constraints(**d["constraints"]),
+            noise=noises[kind](**nd),
+            samples=int(d["samples"]),
+            n_headings=int(d["n_headings"]),
+        )
+    except (KeyError, TypeError) as exc:
+        raise ValueError(f"invalid planning context in the metadata: {exc}") from exc
+
+
 @dataclass(frozen=True)
 class DatasetConfig:
     """How a training set is drawn and labelled.
@@ -97,6 +119,12 @@ class DatasetConfig:
     spot_check : int
         Configurations per chunk that are also labelled by the exhaustive solver to report
         agreement (skipped when ``n_headings ** M`` exceeds ``31 ** 3``).
+    turn_limited : bool
+        True (default): labels are the CRTO optimum under the turn limit (what the UAV can
+        fly next). False: *paper-style* labels, the best heading over the full circle
+        (``full_circle_headings`` candidates, turn limit lifted), a function of the geometry
+        only, which the paper mode (no current heading among its inputs) can represent.
+    full_circle_headings : int
     """
 
     n_uavs: int
@@ -110,7 +138,8 @@ class DatasetConfig:
     criterion: str = "trace"
     solver: str = "fast"
     spot_check: int = 16
-    extra: dict = field(default_factory=dict)
+    turn_limited: bool = True
+    full_circle_headings: int = 73
 
     def __post_init__(self):
         object.__setattr__(self, "n_uavs", positive_int("n_uavs", self.n_uavs))
@@ -130,6 +159,16 @@ class DatasetConfig:
             raise ValueError(f"`range_law` must be one of {RANGE_LAWS}, got {self.range_law!r}")
         if isinstance(self.spot_check, bool) or int(self.spot_check) < 0:
             raise ValueError(f"`spot_check` must be >= 0, got {self.spot_check!r}")
+        object.__setattr__(self, "turn_limited", bool(self.turn_limited))
+        n = positive_int("full_circle_headings", self.full_circle_headings)
+        object.__setattr__(self, "full_circle_headings", n)
+
+    def label_context(self, context: PlanningContext) -> PlanningContext:
+        """The context the labeller sees (turn limit lifted for paper-style labels)."""
+        if self.turn_limited:
+            return context
+        c = replace(context.constraints, u_max=float(np.pi))
+        return replace(context, constraints=c, n_headings=self.full_circle_headings)
 
     @property
     def n_chunks(self) -> int:
@@ -277,11 +316,12 @@ def generate_chunk(
         labeller = crto_labeller(
             solver=config.solver, objective=config.objective, criterion=config.criterion
         )
+    lctx = config.label_context(context)
     t0 = time.perf_counter()
-    labels, values, feasible = labeller(pos, head, est, context, rng)
+    labels, values, feasible = labeller(pos, head, est, lctx, rng)
     seconds = time.perf_counter() - t0
     n_check = min(config.spot_check, n)
-    if context.n_headings**config.n_uavs > SPOT_CHECK_MAX_GRID or config.solver == "exhaustive":
+    if lctx.n_headings**config.n_uavs > SPOT_CHECK_MAX_GRID or config.solver == "exhaustive":
         n_check = 0
     agree, ratio = 0, 0.0
     if n_check:
@@ -289,7 +329,7 @@ def generate_chunk(
             reference = crto_labeller(
                 solver="exhaustive", objective=config.objective, criterion=config.criterion
             )
-        ref_h, ref_v, _ = reference(pos[:n_check], head[:n_check], est[:n_check], context, rng)
+        ref_h, ref_v, _ = reference(pos[:n_check], head[:n_check], est[:n_check], lctx, rng)
         same = np.all(np.abs(wrap_pi(np.asarray(ref_h) - labels[:n_check])) < 1e-9, axis=-1)
         agree = int(same.sum())
         ref_v = np.asarray(ref_v, dtype=np.float64)
@@ -340,6 +380,10 @@ class HeadingDataset:
     @property
     def n_uavs(self) -> int:
         return self.positions.shape[1]
+
+    def context(self) -> PlanningContext:
+        """The planning context the labels were made with (from the metadata)."""
+        return context_from_dict(self.metadata["context"])
 
     @property
     def estimates(self) -> np.ndarray:

@@ -14,18 +14,20 @@ current headings:
 - paper mode: :math:`[r_j / R_h,\ \mathrm{wrap}_\pi\phi_j,\ \mathrm{wrap}_{2\pi}\phi_j]_{j}`
   (``3M`` values);
 - improved mode, in the frame rotated by the UAV's own bearing :math:`\phi_a`:
-  own :math:`[r_a/R_h,\ \rho(r_a - R_l),\ \sin(u_a-\phi_a),\ \cos(u_a-\phi_a),\
+  own :math:`[r_a/R_h,\ \rho(r_a - R_l),\ \cos(u_a-\phi_a),\ \sin(u_a-\phi_a),\
   \mathrm{wrap}_\pi(u_a-\phi_a)/\pi]` and, per other UAV ``j``, :math:`[r_j/R_h,\
-  \sin(\phi_j-\phi_a),\ \cos(\phi_j-\phi_a),\ \sin(u_j-\phi_a),\ \cos(u_j-\phi_a),\
+  \cos(\phi_j-\phi_a),\ \sin(\phi_j-\phi_a),\ \cos(u_j-\phi_a),\ \sin(u_j-\phi_a),\
   \rho(\|p_j-p_a\| - c_l)]` (``5 + 6(M-1)`` values), where
   :math:`\rho(d) = \exp(-\max(d, 0) / (5 v_0 T))` flags a nearly active constraint.
 """
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
-from ..core.angles import TWO_PI, wrap_2pi, wrap_pi
+from ..core.angles import wrap_2pi, wrap_pi
 from .base import PolicySpec
 
 #: distance scale of the proximity indicators, in steps v0*T
@@ -56,10 +58,18 @@ def full_view(positions, headings, estimate):
     )
 
 
-def _ordered(local_positions, local_headings, local_estimates):
-    lp = np.asarray(local_positions, dtype=np.float64)
+@lru_cache(maxsize=64)
+def _indices(m: int):
+    """Flat indices of ``(a, j)`` pairs: the others of each agent in index order, ``(M, M-1)``."""
+    order = agent_order(m)
+    flat = np.arange(m)[:, None] * m + order[:, 1:]
+    return flat.reshape(-1)
+
+
+def _checked(local_positions, local_headings, local_estimates):
+    lp = np.ascontiguousarray(local_positions, dtype=np.float64)
     lh = np.asarray(local_headings, dtype=np.float64)
-    le = np.asarray(local_estimates, dtype=np.float64)
+    le = np.ascontiguousarray(local_estimates, dtype=np.float64)
     if lp.ndim != 4 or lp.shape[1] != lp.shape[2] or lp.shape[3] != 2:
         raise ValueError(f"`local_positions` must have shape (B, M, M, 2), got {lp.shape}")
     b, m = lp.shape[:2]
@@ -67,49 +77,79 @@ def _ordered(local_positions, local_headings, local_estimates):
         raise ValueError(f"`local_headings` must have shape {(b, m, m)}, got {lh.shape}")
     if le.shape != (b, m, 2):
         raise ValueError(f"`local_estimates` must have shape {(b, m, 2)}, got {le.shape}")
-    order = agent_order(m)
-    rows = np.arange(m)[:, None]
-    return lp[:, rows, order], lh[:, rows, order], le
+    return lp, lh, le
+
+
+def as_complex(points) -> np.ndarray:
+    """``(..., 2)`` float64 points as ``(...)`` complex numbers ``x + iy`` (a view if possible)."""
+    p = np.ascontiguousarray(points, dtype=np.float64)
+    return p.view(np.complex128)[..., 0]
+
+
+def cis(angle) -> np.ndarray:
+    """:math:`e^{i\\theta} = \\cos\\theta + i \\sin\\theta` (faster than ``np.exp(1j * x)``)."""
+    a = np.asarray(angle, dtype=np.float64)
+    out = np.empty(a.shape, dtype=np.complex128)
+    np.cos(a, out=out.real)
+    np.sin(a, out=out.imag)
+    return out
 
 
 def encode(spec: PolicySpec, local_positions, local_headings, local_estimates) -> np.ndarray:
-    """Feature rows ``(B, M, F)`` (float64) of every agent from its own local view."""
-    p, h, e = _ordered(local_positions, local_headings, local_estimates)
-    if p.shape[1] != spec.n_uavs:
-        raise ValueError(f"the view has {p.shape[1]} UAVs, the policy is for {spec.n_uavs}")
-    d = e[:, :, None, :] - p  # (B, M, M, 2): estimate minus UAV j, agent a's view
-    r = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
-    phi = np.arctan2(d[..., 1], d[..., 0])
+    """Feature rows ``(B, M, F)`` (float64) of every agent from its own local view.
+
+    Computed with complex numbers (positions ``x + iy``, directions :math:`e^{i\theta}`):
+    relative angles are products with the conjugate of the reference direction, so the
+    whole swarm costs a few dozen array operations whatever ``B`` and ``M`` are.
+    """
+    lp, lh, le = _checked(local_positions, local_headings, local_estimates)
+    b, m = lp.shape[:2]
+    if m != spec.n_uavs:
+        raise ValueError(f"the view has {m} UAVs, the policy is for {spec.n_uavs}")
+    zp = as_complex(lp)  # (B, M, M): agent a's belief of UAV j
+    dz = as_complex(le)[:, :, None] - zp  # estimate minus UAV j
+    r = np.abs(dz)
+    others = _indices(m)
+    diag = slice(None, None, m + 1)  # the (a, a) entries of a flattened (M, M) block
     if spec.mode == "paper":
-        f = np.stack([r / spec.r_high, wrap_pi(phi), wrap_2pi(phi)], axis=-1)
-        return f.reshape(*f.shape[:2], -1)
-    scale = PROXIMITY_STEPS * spec.step
-    ref = phi[..., :1]
-    rel_phi = phi[..., 1:] - ref
-    rel_h = h - ref
-    own = [
-        r[..., 0] / spec.r_high,
-        np.exp(-np.maximum(r[..., 0] - spec.r_low, 0.0) / scale),
-        np.sin(rel_h[..., 0]),
-        np.cos(rel_h[..., 0]),
-    ]
-    dp = p[:, :, 1:] - p[:, :, :1]
-    dist = np.sqrt(dp[..., 0] ** 2 + dp[..., 1] ** 2)
-    others = np.stack(
-        [
-            r[..., 1:] / spec.r_high,
-            np.sin(rel_phi),
-            np.cos(rel_phi),
-            np.sin(rel_h[..., 1:]),
-            np.cos(rel_h[..., 1:]),
-            np.exp(-np.maximum(dist - spec.c_low, 0.0) / scale),
-        ],
-        axis=-1,
-    )
-    own_f = np.stack(own, axis=-1)
-    # trailing slot: the own heading relative to the bearing once more as a signed angle / pi
-    extra = (wrap_pi(rel_h[..., 0]) / np.pi)[..., None]
-    return np.concatenate([own_f, extra, others.reshape(*others.shape[:2], -1)], axis=-1)
+        phi = np.angle(dz)
+        g = np.empty((b, m, m, 3))
+        g[..., 0] = r * (1.0 / spec.r_high)
+        g[..., 1] = wrap_pi(phi)
+        g[..., 2] = wrap_2pi(phi)
+        g = g.reshape(b, m * m, 3)
+        out = np.empty((b, m, 3 * m))
+        out[..., :3] = g[:, diag]
+        out[..., 3:] = np.take(g, others, axis=1).reshape(b, m, 3 * (m - 1))
+        return out
+    # w[..., 0] = e^{i phi_j} (unit vector toward the estimate), w[..., 1] = e^{i u_j}
+    w = np.empty((b, m, m, 2), dtype=np.complex128)
+    np.divide(dz, r, out=w[..., 0])
+    np.cos(lh, out=w[..., 1].real)
+    np.sin(lh, out=w[..., 1].imag)
+    ref = w[..., 0].reshape(b, m * m)[:, diag].conj()  # e^{-i phi_a}, (B, M)
+    w *= ref[:, :, None, None]  # now relative to the own bearing
+    prox = np.abs(zp - zp.reshape(b, m * m)[:, diag][:, :, None])  # |p_j - p_a|
+    prox -= spec.c_low
+    np.maximum(prox, 0.0, out=prox)
+    prox *= -1.0 / (PROXIMITY_STEPS * spec.step)
+    g = np.empty((b, m, m, 6))
+    np.multiply(r, 1.0 / spec.r_high, out=g[..., 0])
+    g[..., 1:5] = w.view(np.float64).reshape(b, m, m, 4)  # cos, sin of both relative angles
+    np.exp(prox, out=g[..., 5])
+    g = g.reshape(b, m * m, 6)
+    own = g[:, diag]  # (B, M, 6): the self entries
+    out = np.empty((b, m, spec.n_features))
+    out[..., 0] = own[..., 0]
+    r0 = own[..., 0] * spec.r_high - spec.r_low
+    np.maximum(r0, 0.0, out=r0)
+    r0 *= -1.0 / (PROXIMITY_STEPS * spec.step)
+    np.exp(r0, out=out[..., 1])
+    out[..., 2:4] = own[..., 3:5]
+    np.arctan2(own[..., 4], own[..., 3], out=out[..., 4])
+    out[..., 4] *= 1.0 / np.pi
+    out[..., 5:] = g.take(others, axis=1).reshape(b, m, 6 * (m - 1))
+    return out
 
 
 def decode(spec: PolicySpec, outputs, current) -> np.ndarray:
@@ -168,8 +208,9 @@ def own_bearing(local_positions, local_estimates) -> np.ndarray:
 
 
 __all__ = [
-    "TWO_PI",
     "agent_order",
+    "as_complex",
+    "cis",
     "decode",
     "desired_heading",
     "encode",

@@ -22,14 +22,21 @@ from .base import PolicySpec
 from .export import read_metadata_props
 from .features import decode, encode
 
-#: file name of the bundled model for M UAVs
-BUNDLED_NAME = "dcag_m{m}.onnx"
+#: bundled model kind -> file name pattern (``aoaswarm/models/``)
+BUNDLED = {"improved": "dcag_m{m}.onnx", "paper": "dcag_paper_m{m}.onnx"}
 
 
-def bundled_model_path(n_uavs: int) -> Path | None:
-    """Path of the bundled model for ``n_uavs`` UAVs, or ``None`` when there is none."""
-    p = resources.files("aoaswarm") / "models" / BUNDLED_NAME.format(m=int(n_uavs))
+def bundled_model_path(n_uavs: int, kind: str = "improved") -> Path | None:
+    """Path of the bundled ``kind`` model for ``n_uavs`` UAVs, or ``None`` when there is none."""
+    if kind not in BUNDLED:
+        raise ValueError(f"`kind` must be one of {tuple(BUNDLED)}, got {kind!r}")
+    p = resources.files("aoaswarm") / "models" / BUNDLED[kind].format(m=int(n_uavs))
     return Path(str(p)) if p.is_file() else None
+
+
+def bundled_sizes(kind: str = "improved") -> list[int]:
+    """Swarm sizes with a bundled ``kind`` model."""
+    return [m for m in range(2, 65) if bundled_model_path(m, kind) is not None]
 
 
 class DCAGPolicy:
@@ -113,16 +120,18 @@ class DCAGPolicy:
         """Next headings ``(B, M)`` in the turn limit; agent ``a`` reads ``local_*[:, a]`` only."""
         f = encode(self.spec, local_positions, local_headings, local_estimates)
         m = self.spec.n_uavs
-        current = np.asarray(local_headings)[:, np.arange(m), np.arange(m)]
+        lh = np.asarray(local_headings, dtype=np.float64)
+        current = lh.reshape(lh.shape[0], m * m)[:, :: m + 1]  # own headings (diagonal)
         return decode(self.spec, self.outputs(f), current)
 
 
-def bundled_policy(n_uavs: int, *, threads: int = 1) -> DCAGPolicy:
-    """The bundled policy for ``n_uavs`` UAVs (``ValueError`` if none is bundled)."""
-    p = bundled_model_path(n_uavs)
+def bundled_policy(n_uavs: int, *, kind: str = "improved", threads: int = 1) -> DCAGPolicy:
+    """The bundled ``kind`` policy for ``n_uavs`` UAVs (``ValueError`` if none is bundled)."""
+    p = bundled_model_path(n_uavs, kind)
     if p is None:
+        have = ", ".join(map(str, bundled_sizes(kind))) or "none"
         raise ValueError(
-            f"no bundled DCAG model for {n_uavs} UAVs (bundled: M = 2, 3); train one with "
-            "`aoaswarm dataset` + `aoaswarm train` and pass its path"
+            f"no bundled {kind} DCAG model for {n_uavs} UAVs (bundled: M = {have}); train one "
+            "with `aoaswarm dataset` + `aoaswarm train` and pass its path as the model"
         )
     return DCAGPolicy.load(p, threads=threads)

@@ -22,12 +22,12 @@ from __future__ import annotations
 
 import contextlib
 import itertools
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
 
-from ..core.angles import wrap_pi
+from ..core.angles import dual_deviation, wrap_pi
 from ..dynamics.kinematics import clip_turn
 from .base import MLPWeights, PolicySpec, mlp_forward, population_forward
 from .dataset import HeadingDataset
@@ -39,7 +39,11 @@ OPTIMIZERS = ("adam", "cmaes")
 
 @dataclass(frozen=True)
 class TrainConfig:
-    """Training options (see the module docstring)."""
+    """Training options (see the module docstring).
+
+    ``cma_diagonal``: separable CMA-ES (diagonal covariance, no eigendecompositions); default
+    (None) for networks of more than 1000 parameters per UAV.
+    """
 
     optimizer: str = "adam"
     generations: int = 100
@@ -53,6 +57,7 @@ class TrainConfig:
     fitness_rows: int = 4096
     eval_rows: int = 20000
     threads: int = 1
+    cma_diagonal: bool | None = None
 
     def __post_init__(self):
         if self.optimizer not in OPTIMIZERS:
@@ -86,10 +91,8 @@ class TrainResult:
     def final(self) -> dict:
         """Deviation [deg] per UAV of the last generation on both splits."""
         rows = [h for h in self.history if h["generation"] == self.generation]
-        return {
-            "train_deg": [h["train_deg"] for h in rows],
-            "test_deg": [h["test_deg"] for h in rows],
-        }
+        keys = [k for k in _HISTORY_KEYS[2:] if rows and k in rows[0]]
+        return {k: [h[k] for h in rows] for k in keys}
 
     def metadata(self, config: TrainConfig) -> dict:
         return build_metadata(
@@ -112,8 +115,18 @@ def deviation_deg(spec: PolicySpec, outputs, current, labels) -> np.ndarray:
     return np.rad2deg(np.abs(wrap_pi(pred - labels)).mean(axis=0))
 
 
+def eval_spec(spec: PolicySpec, dataset: HeadingDataset) -> PolicySpec:
+    """The spec deviations are measured with: on paper-style data (labels over the full
+    circle) the turn limit is lifted, so the heading the network *asks for* is compared."""
+    if dataset.metadata.get("config", {}).get("turn_limited", True):
+        return spec
+    return replace(spec, u_max=float(np.pi))
+
+
 def baselines(spec: PolicySpec, dataset: HeadingDataset) -> dict:
-    """Deviation [deg] per UAV of "keep current heading" and "turn toward the emitter"."""
+    """Deviation [deg] per UAV of "keep current heading" and "turn toward the emitter" (at
+    the turn limit; straight at it on paper-style data)."""
+    spec = eval_spec(spec, dataset)
     h, lab = dataset.headings, dataset.labels
     lp, _, le = full_view(dataset.positions, h, dataset.estimates)
     toward = clip_turn(h, own_bearing(lp, le), u_max=spec.u_max)
@@ -124,7 +137,7 @@ def baselines(spec: PolicySpec, dataset: HeadingDataset) -> dict:
 def evaluate(weights: MLPWeights, spec: PolicySpec, dataset: HeadingDataset) -> np.ndarray:
     """Mean deviation [deg] per UAV of a network on a dataset (float64 reference forward)."""
     out = mlp_forward(weights, dataset.features(spec))
-    return deviation_deg(spec, out, dataset.headings, dataset.labels)
+    return deviation_deg(eval_spec(spec, dataset), out, dataset.headings, dataset.labels)
 
 
 def _np_loss(spec, out, target):
@@ -151,20 +164,30 @@ def _unflatten(sizes, X):
     return ws, bs
 
 
-@contextlib.contextmanager
-def _global_numpy_rng_untouched():
-    # the cma package seeds and draws from numpy's global generator; restore it afterwards
-    state = np.random.get_state()  # noqa: NPY002
-    try:
-        yield
-    finally:
-        np.random.set_state(state)  # noqa: NPY002
+class _PrivateGlobalRNG:
+    """The cma package seeds and draws from numpy's *global* generator. This swaps in a
+    private global state around each use (and the caller's back afterwards), so training
+    neither disturbs nor depends on the caller's use of ``np.random``."""
+
+    def __init__(self):
+        self.state = None
+
+    @contextlib.contextmanager
+    def active(self):
+        outer = np.random.get_state()  # noqa: NPY002
+        if self.state is not None:
+            np.random.set_state(self.state)  # noqa: NPY002
+        try:
+            yield
+        finally:
+            self.state = np.random.get_state()  # noqa: NPY002
+            np.random.set_state(outer)  # noqa: NPY002
 
 
 # -- training ---------------------------------------------------------------------------------
 class _Recorder:
-    def __init__(self, spec, train_set, test_set, eval_rows, history):
-        self.spec = spec
+    def __init__(self, spec, train_set, test_set, eval_rows, history, dev_spec):
+        self.spec, self.dev_spec = spec, dev_spec
         sub = train_set.subset(np.arange(min(eval_rows, train_set.n_configs)))
         self.sets = {
             "train": (sub.features(spec), sub.headings, sub.labels),
@@ -173,8 +196,12 @@ class _Recorder:
         self.history = history
 
     def __call__(self, g, weights, losses=None):
-        dev = {k: deviation_deg(self.spec, mlp_forward(weights, f), h, lab)
-               for k, (f, h, lab) in self.sets.items()}  # fmt: skip
+        dev, paper = {}, {}
+        for k, (f, h, lab) in self.sets.items():
+            out = mlp_forward(weights, f)
+            dev[k] = deviation_deg(self.dev_spec, out, h, lab)
+            if self.spec.head == "dual":
+                paper[k] = np.rad2deg(dual_deviation(out, lab).mean(axis=0))
         for a in range(self.spec.n_uavs):
             row = {
                 "generation": int(g),
@@ -182,25 +209,29 @@ class _Recorder:
                 "train_deg": float(dev["train"][a]),
                 "test_deg": float(dev["test"][a]),
             }
+            for k, v in paper.items():
+                row[f"{k}_paper_deg"] = float(v[a])
             if losses is not None:
                 row["loss"] = float(losses[a])
             self.history.append(row)
         return dev
 
 
+_HISTORY_KEYS = ("generation", "uav", "train_deg", "test_deg", "train_paper_deg", "test_paper_deg")
+
+
 def _history_arrays(history):
-    keys = ("generation", "uav", "train_deg", "test_deg")
+    keys = [k for k in _HISTORY_KEYS if history and k in history[0]]
     return {f"history_{k}": np.array([h[k] for h in history]) for k in keys}
 
 
 def _history_from(state):
-    if "history_generation" not in state:
+    keys = [k for k in _HISTORY_KEYS if f"history_{k}" in state]
+    if "generation" not in keys:
         return []
-    cols = [state[f"history_{k}"] for k in ("generation", "uav", "train_deg", "test_deg")]
-    return [
-        {"generation": int(g), "uav": int(a), "train_deg": float(tr), "test_deg": float(te)}
-        for g, a, tr, te in zip(*cols, strict=True)
-    ]
+    n = len(state["history_generation"])
+    conv = {k: (int if k in ("generation", "uav") else float) for k in keys}
+    return [{k: conv[k](state[f"history_{k}"][i]) for k in keys} for i in range(n)]
 
 
 def checkpoint_path(stem, generation: int) -> Path:
@@ -268,7 +299,9 @@ def train(
     if dataset.n_uavs != spec.n_uavs:
         raise ValueError(f"dataset has {dataset.n_uavs} UAVs, the checkpoint {spec.n_uavs}")
     base = baselines(spec, test_set)
-    record = _Recorder(spec, train_set, test_set, config.eval_rows, history)
+    record = _Recorder(
+        spec, train_set, test_set, config.eval_rows, history, eval_spec(spec, dataset)
+    )
     result = TrainResult(weights, spec, history, base, start, data_hash)
     if start == 0 and not history:
         record(0, weights)
@@ -355,7 +388,8 @@ def _cmaes_steps(train_set, spec, config, weights, start, state):
     sizes = spec.layer_sizes
     m = spec.n_uavs
     sigmas = state.get("cmaes.sigma", np.full(m, config.sigma0))
-    with _global_numpy_rng_untouched():
+    private = _PrivateGlobalRNG()
+    with private.active():
         es = []
         for a in range(m):
             opts = {
@@ -363,14 +397,18 @@ def _cmaes_steps(train_set, spec, config, weights, start, state):
                 "verbose": -9,
                 "verb_log": 0,
                 "verb_disp": 0,
-                "CMA_diagonal": weights.n_params() > 2000,
+                "CMA_diagonal": (
+                    weights.n_params() > 1000
+                    if config.cma_diagonal is None
+                    else config.cma_diagonal
+                ),
             }
             if config.popsize:
                 opts["popsize"] = int(config.popsize)
             es.append(cma.CMAEvolutionStrategy(weights.flat(a), float(sigmas[a]), opts))
     for g in range(start + 1, config.generations + 1):
         losses = np.empty(m)
-        with _global_numpy_rng_untouched():
+        with private.active():
             for a in range(m):
                 X = np.asarray(es[a].ask())
                 ws, bs = _unflatten(sizes, X)

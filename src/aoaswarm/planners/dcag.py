@@ -22,6 +22,8 @@ turning) and the comms distance narrowed by the same margin (eqs. 42-43).
 
 from __future__ import annotations
 
+import math
+from functools import lru_cache
 from pathlib import Path
 
 import numpy as np
@@ -31,9 +33,27 @@ from ..dynamics.kinematics import candidate_headings
 from .base import Planner, PlanningContext, SwarmView
 
 
-def _range_violation(px, py, ex, ey, c):
-    r = np.sqrt((px - ex) ** 2 + (py - ey) ** 2)
-    return np.maximum(c.r_low - r, 0.0) + np.maximum(r - c.r_high, 0.0)
+@lru_cache(maxsize=64)
+def _offdiag(m: int) -> np.ndarray:
+    mask = ~np.eye(m, dtype=bool)
+    mask.flags.writeable = False
+    return mask
+
+
+def _violation(nxt, zest, zq, c, margin, mask):
+    """Predicted violation [m] of own next positions ``nxt`` ``(K, A, n)`` (complex).
+
+    ``zest`` ``(K, A, 1)``: own estimates; ``zq`` ``(K, A, M, 1)``: extrapolated UAVs;
+    ``mask`` (broadcastable to ``(K, A, M, 1)``): false for the agent itself.
+    """
+    r = np.abs(nxt - zest)
+    v = np.maximum(c.r_low - r, 0.0) + np.maximum(r - c.r_high, 0.0)
+    if zq.shape[2] > 1:
+        dist = np.abs(nxt[:, :, None, :] - zq)
+        lo, hi = c.c_low + margin, max(c.c_high - margin, c.c_low + margin)
+        pv = np.maximum(lo - dist, 0.0) + np.maximum(dist - hi, 0.0)
+        v = v + (pv * mask).sum(axis=2)
+    return v
 
 
 def safety_filter(
@@ -53,44 +73,47 @@ def safety_filter(
     Returns
     -------
     ndarray, shape (B, M)
+
+    Notes
+    -----
+    The proposals are checked first (one evaluation per agent); the candidate set is
+    evaluated only for the agents whose proposal is predicted infeasible.
     """
+    from ..learning.features import as_complex, cis
+
     c = context.constraints
     step = context.speed * context.dt
-    lp = np.asarray(local_positions, dtype=np.float64)
+    zp = as_complex(local_positions)  # (B, M, M)
     lh = np.asarray(local_headings, dtype=np.float64)
-    le = np.asarray(local_estimates, dtype=np.float64)
+    zest = as_complex(local_estimates)  # (B, M)
     u = np.asarray(headings, dtype=np.float64)
-    m = lp.shape[1]
-    diag = np.arange(m)
-    own = lp[:, diag, diag]  # (B, M, 2)
-    cur = lh[:, diag, diag]  # (B, M)
-    cand = candidate_headings(cur, u_max=c.u_max, n_headings=context.n_headings)  # (B, M, n)
-    # the proposal is evaluated as candidate number n (appended)
-    allc = np.concatenate([cand, u[..., None]], axis=-1)
-    nx = own[..., 0:1] + step * np.cos(allc)
-    ny = own[..., 1:2] + step * np.sin(allc)
-    viol = _range_violation(nx, ny, le[..., 0:1], le[..., 1:2], c)
+    b, m = u.shape
+    own = zp.reshape(b, m * m)[:, :: m + 1]  # (B, M): the agents' own positions
+    zq = zp + step * cis(lh)  # (B, M, M): agent a's extrapolation of UAV j
+    margin = 2.0 * step * math.sin(0.5 * c.u_max)
+    lo, hi = c.c_low + margin, max(c.c_high - margin, c.c_low + margin)
+    offdiag = _offdiag(m)
+    # proposals first: a boolean feasibility check, one evaluation per agent
+    nxt = own + step * cis(u)
+    bad = np.abs(np.abs(nxt - zest) - 0.5 * (c.r_low + c.r_high)) > 0.5 * (c.r_high - c.r_low)
     if m > 1:
-        margin = 2.0 * step * np.sin(0.5 * c.u_max)
-        qx = lp[..., 0] + step * np.cos(lh)  # (B, M, M): agent a's extrapolation of UAV j
-        qy = lp[..., 1] + step * np.sin(lh)
-        dx = nx[:, :, None, :] - qx[..., None]  # (B, M(a), M(j), n+1)
-        dy = ny[:, :, None, :] - qy[..., None]
-        dist = np.sqrt(dx * dx + dy * dy)
-        pv = np.maximum(c.c_low + margin - dist, 0.0) + np.maximum(
-            dist - max(c.c_high - margin, c.c_low + margin), 0.0
-        )
-        pv[:, diag, diag] = 0.0  # an agent does not collide with itself
-        viol = viol + pv.sum(axis=2)
-    ok = viol[..., -1] <= 0.0
-    if np.all(ok):
-        return wrap_pi(u)
-    v = viol[..., :-1]
+        dist = np.abs(nxt[:, :, None] - zq)
+        bad |= ((np.abs(dist - 0.5 * (lo + hi)) > 0.5 * (hi - lo)) & offdiag).any(axis=-1)
+    if not bad.any():
+        return u
+    zest, zq = zest[..., None], zq[..., None]
+    bi, ai = np.nonzero(bad)
+    cur = lh[bi, ai, ai]
+    cand = candidate_headings(cur, u_max=c.u_max, n_headings=context.n_headings)  # (K, n)
+    nxt = own[bi, ai][:, None, None] + step * cis(cand)[:, None, :]
+    mask = offdiag[ai][:, None, :, None]
+    v = _violation(nxt, zest[bi, ai][:, None], zq[bi, ai][:, None], c, margin, mask)[:, 0]
     best = v.min(axis=-1, keepdims=True)
-    closeness = np.abs(wrap_pi(cand - u[..., None]))
+    closeness = np.abs(wrap_pi(cand - u[bi, ai][:, None]))
     score = np.where(v <= best + 1e-9, closeness, np.inf)
-    pick = np.take_along_axis(cand, np.argmin(score, axis=-1)[..., None], axis=-1)[..., 0]
-    return wrap_pi(np.where(ok, u, pick))
+    out = u.copy()
+    out[bi, ai] = cand[np.arange(cand.shape[0]), np.argmin(score, axis=-1)]
+    return out
 
 
 class DCAGPlanner(Planner):
@@ -98,9 +121,10 @@ class DCAGPlanner(Planner):
 
     Parameters
     ----------
-    model : path, DCAGPolicy or None
-        The exported policy. ``None`` loads the bundled model for the swarm size at
-        :meth:`reset` (bundled: M = 2 and 3; other sizes need a path).
+    model : path, DCAGPolicy, "improved", "paper" or None
+        The exported policy. ``None`` or ``"improved"`` loads the bundled default model for
+        the swarm size at :meth:`reset`, ``"paper"`` the bundled paper-mode model (bundled:
+        M = 2 and 3; other sizes need a path).
     safety : bool
         Apply :func:`safety_filter` (default true).
     threads : int
@@ -113,9 +137,12 @@ class DCAGPlanner(Planner):
     centralized = False
 
     def __init__(self, model=None, *, safety: bool = True, threads: int = 1, check: bool = True):
-        from ..learning.policy import DCAGPolicy
+        from ..learning.policy import BUNDLED, DCAGPolicy
 
-        if isinstance(model, str | Path):
+        self._kind = "improved"
+        if isinstance(model, str) and model in BUNDLED:
+            self._kind, model = model, None
+        elif isinstance(model, str | Path):
             model = DCAGPolicy.load(model, threads=threads)
         elif model is not None and not isinstance(model, DCAGPolicy):
             raise ValueError(
@@ -129,7 +156,7 @@ class DCAGPlanner(Planner):
         self._checked: tuple | None = None
 
     def __repr__(self) -> str:
-        src = self._policy.source if self._policy is not None else "bundled"
+        src = self._policy.source if self._policy is not None else f"bundled {self._kind}"
         return f"DCAGPlanner(model={src!r}, safety={self.safety})"
 
     @property
@@ -144,7 +171,7 @@ class DCAGPlanner(Planner):
             from ..learning.policy import bundled_policy
 
             if self._policy is None or self._policy.n_uavs != n_uavs:
-                self._policy = bundled_policy(n_uavs, threads=self.threads)
+                self._policy = bundled_policy(n_uavs, kind=self._kind, threads=self.threads)
         if self._policy.n_uavs != n_uavs:
             raise ValueError(
                 f"DCAG model {self._policy.source} is for {self._policy.n_uavs} UAVs, "

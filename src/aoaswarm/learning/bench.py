@@ -1,0 +1,136 @@
+"""DCAG timing benchmark (``aoaswarm bench dcag``): decision time vs swarm size M = 2..8.
+
+Per M it times, on this machine, in one run:
+
+- ``decision_time_s``: one swarm decision of :class:`~aoaswarm.planners.dcag.DCAGPlanner`
+  for a single run (features, onnxruntime, decoding, safety filter), median of repeats;
+- ``policy_time_s``: the same without the safety filter;
+- ``decisions_per_s_batched``: UAV decisions per second for a batch of runs (``B * M``
+  decisions per call);
+- ``crto_fast_decision_time_s``: one swarm decision of CRTO's ``fast`` solver (same state);
+- ``labelling_configs_per_s`` (M in ``LABEL_SIZES``): dataset labelling rate of
+  :func:`~aoaswarm.learning.dataset.generate_chunk` (CRTO fast, no spot check).
+
+M without a bundled model uses an untrained network of the default architecture
+(``model: "untrained"``): the timing depends on the shape only.
+"""
+
+from __future__ import annotations
+
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from ..planners.base import SwarmView
+from .base import MLPWeights, PolicySpec
+from .dataset import DatasetConfig, default_context, generate_chunk
+from .export import build_metadata, save_policy
+from .features import full_view
+from .policy import DCAGPolicy, bundled_model_path
+
+SIZES = tuple(range(2, 9))
+LABEL_SIZES = (2, 3, 8)
+
+
+def _state(batch: int, m: int, rng: np.random.Generator):
+    """A paper-like swarm (rows of UAVs 400 m apart, ~11 km out) with small per-run jitter."""
+    k = np.arange(m)
+    base = np.stack([-10000.0 + 400.0 * (k % 3), -5000.0 - 400.0 * (k // 3)], axis=-1)
+    pos = base + rng.normal(0.0, 20.0, (batch, m, 2))
+    head = np.full((batch, m), np.pi / 2) + rng.normal(0.0, 0.1, (batch, m))
+    est = rng.normal(0.0, 100.0, (batch, 2))
+    lp, lh, le = full_view(pos, head, est)
+    return SwarmView(
+        positions=pos,
+        headings=head,
+        estimate=est,
+        info=np.broadcast_to(np.eye(2) * 1e-6, (batch, 2, 2)),
+        local_positions=np.ascontiguousarray(lp),
+        local_headings=np.ascontiguousarray(lh),
+        local_estimates=np.ascontiguousarray(le),
+    )
+
+
+def _median_time(fn, repeats: int) -> float:
+    fn()
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times))
+
+
+def _policy_for(m: int, context, tmp: Path) -> tuple[DCAGPolicy, str]:
+    path = bundled_model_path(m)
+    if path is not None:
+        return DCAGPolicy.load(path), "bundled"
+    spec = PolicySpec.from_context(m, context)
+    weights = MLPWeights.init(spec, np.random.default_rng(m))
+    p = save_policy(tmp / f"untrained_m{m}.onnx", weights, spec, build_metadata(spec))
+    return DCAGPolicy.load(p), "untrained"
+
+
+def bench_dcag(
+    *, sizes=SIZES, batch: int = 4096, repeats: int = 200, label_configs: int = 256
+) -> dict:
+    """Run the benchmark; returns ``{"dcag": [row per M, ...]}`` (see the module docstring)."""
+    from ..planners.crto import optimize_headings
+    from ..planners.dcag import DCAGPlanner
+
+    context = default_context()
+    rng = np.random.default_rng(0)
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        for m in sizes:
+            policy, kind = _policy_for(m, context, Path(tmp))
+            planner = DCAGPlanner(policy)
+            planner.reset(batch=1, n_uavs=m, context=context)
+            one = _state(1, m, rng)
+            many = _state(batch, m, rng)
+            t_one = _median_time(lambda: planner.plan(one, context, rng), repeats)  # noqa: B023
+            t_pol = _median_time(
+                lambda: policy.decide(  # noqa: B023
+                    one.local_positions,  # noqa: B023
+                    one.local_headings,  # noqa: B023
+                    one.local_estimates,  # noqa: B023
+                ),
+                repeats,
+            )
+            t_many = _median_time(lambda: planner.plan(many, context, rng), 5)  # noqa: B023
+            t_crto = _median_time(
+                lambda: optimize_headings(
+                    one.positions,  # noqa: B023
+                    one.headings,  # noqa: B023
+                    one.estimate,  # noqa: B023
+                    context,
+                    solver="fast",
+                ),
+                max(3, repeats // 20),
+            )
+            row = {
+                "uavs": m,
+                "model": kind,
+                "decision_time_s": t_one,
+                "policy_time_s": t_pol,
+                "decisions_per_s_batched": batch * m / t_many,
+                "batch": batch,
+                "crto_fast_decision_time_s": t_crto,
+                "crto_over_dcag": t_crto / t_one,
+            }
+            if m in LABEL_SIZES:
+                n = label_configs if m <= 3 else max(16, label_configs // 8)
+                cfg = DatasetConfig(n_uavs=m, n_samples=n, chunk_size=n, spot_check=0)
+                t0 = time.perf_counter()
+                generate_chunk(0, cfg, context)
+                row["labelling_configs_per_s"] = n / (time.perf_counter() - t0)
+            rows.append(row)
+    return {"dcag": rows}
+
+
+if __name__ == "__main__":  # pragma: no cover
+    import json
+
+    print(json.dumps(bench_dcag(), indent=1))

@@ -1,0 +1,107 @@
+"""Rebuild the bundled DCAG models (``aoaswarm/models/``) with one command::
+
+    python -m aoaswarm.learning.bundle            # writes src/aoaswarm/models/*.onnx + *.json
+    python -m aoaswarm.learning.bundle --out-dir DIR --quick   # small, for a smoke test
+
+For M = 2 and 3 it draws a CRTO-labelled dataset (the paper's envelope, fixed seeds), trains
+with Adam and exports:
+
+- ``dcag_m{M}.onnx``: the default, improved mode (classification over the candidate turns,
+  rotation-invariant sin/cos features with current headings), labels under the turn limit;
+- ``dcag_paper_m{M}.onnx``: the paper mode (inputs r, phi in both ranges; M hidden layers of
+  2M units; outputs the heading in both ranges), trained on paper-style labels (best heading
+  over the full circle, which its inputs can represent).
+
+Each JSON sidecar records the dataset and training settings, the held-out deviations, the
+baselines and this command. Deterministic for the fixed seeds (same library versions).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from .base import PolicySpec
+from .dataset import DatasetConfig, default_context, generate_dataset
+from .export import save_policy
+
+#: (file name, mode, dataset overrides, spec overrides, training overrides)
+RECIPES = {
+    "improved": ("dcag_m{m}.onnx", "improved", {}, {"head": "classes"}, {}),
+    "paper": ("dcag_paper_m{m}.onnx", "paper", {"turn_limited": False}, {}, {}),
+}
+#: configurations per (kind, M): the paper-style labels search 73 headings per UAV (slower)
+SAMPLES = {("improved", 2): 40000, ("improved", 3): 60000, ("paper", 2): 30000, ("paper", 3): 15000}
+GENERATIONS = 40
+SEED = 2019
+
+
+def build(
+    out_dir, *, uavs=(2, 3), kinds=("improved", "paper"), quick=False, progress=True
+) -> list[dict]:
+    """Make the bundled models; returns one summary per model."""
+    from .train import TrainConfig, train
+
+    out_dir = Path(out_dir)
+    context = default_context()
+    summaries = []
+    for m in uavs:
+        for kind in kinds:
+            name, mode, ds_kw, spec_kw, tr_kw = RECIPES[kind]
+            n = 600 if quick else SAMPLES[kind, m]
+            cfg = DatasetConfig(n_uavs=m, n_samples=n, seed=SEED + m, chunk_size=4096, **ds_kw)
+            t0 = time.perf_counter()
+            ds = generate_dataset(cfg, context, progress=progress)
+            t_data = time.perf_counter() - t0
+            spec = PolicySpec.from_context(m, context, mode=mode, **spec_kw)
+            tcfg = TrainConfig(generations=2 if quick else GENERATIONS, seed=SEED, **tr_kw)
+            t0 = time.perf_counter()
+            res = train(ds, spec, tcfg, progress=progress)
+            t_train = time.perf_counter() - t0
+            meta = res.metadata(tcfg)
+            meta["dataset"] = {
+                "config": cfg.to_dict(),
+                "spot_check": ds.metadata["spot_check"],
+                "seconds": t_data,
+            }
+            meta["training"]["seconds"] = t_train
+            meta["command"] = "python -m aoaswarm.learning.bundle" + (" --quick" if quick else "")
+            path = save_policy(out_dir / name.format(m=m), res.weights, spec, meta)
+            summary = {
+                "model": str(path),
+                "uavs": m,
+                "kind": kind,
+                "bytes": path.stat().st_size,
+                "dataset_s": t_data,
+                "train_s": t_train,
+                **res.final(),
+                "baselines_test_deg": res.baselines,
+            }
+            summaries.append(summary)
+            if progress:
+                sys.stderr.write(f"{summary}\n")
+    return summaries
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m aoaswarm.learning.bundle", description=__doc__)
+    default = Path(__file__).resolve().parent.parent / "models"
+    p.add_argument("--out-dir", default=str(default), help=f"default {default}")
+    p.add_argument("--quick", action="store_true", help="tiny datasets, 2 epochs (smoke test)")
+    p.add_argument("--uavs", default="2,3", help="swarm sizes (default 2,3)")
+    p.add_argument("--kinds", default="improved,paper", help="improved,paper (default both)")
+    p.add_argument("--quiet", action="store_true")
+    a = p.parse_args(argv)
+    uavs = tuple(int(v) for v in a.uavs.split(","))
+    kinds = tuple(k for k in a.kinds.split(","))
+    bad = [k for k in kinds if k not in RECIPES]
+    if bad:
+        p.error(f"--kinds: unknown {bad}; valid: {', '.join(RECIPES)}")
+    build(a.out_dir, uavs=uavs, kinds=kinds, quick=a.quick, progress=not a.quiet)
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

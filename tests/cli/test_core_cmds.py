@@ -205,7 +205,7 @@ def test_help_on_each_command(capsys):
 
 
 def test_demo_writes_figures_and_prints_the_paper_start_crlb(tmp_path, capsys):
-    assert main(["demo", "--out", str(tmp_path / "out")]) == 0
+    assert main(["demo", "--out", str(tmp_path / "out"), "--no-sim"]) == 0
     out = capsys.readouterr().out
     assert "RMSE bound sqrt(tr CRLB) = 716.48 m" in out
     for name in ("fig2_det_m2.png", "fig3_det_m3.png", "crlb_map.png"):

@@ -123,3 +123,12 @@ def test_cli_invalid_scenario_exits_2_with_one_line(tmp_path, capsys):
     assert len(err) == 1 and "swarm.speed" in err[0] and str(path) in err[0]
     assert main(["simulate", "--preset", "paper-2uav", "--set", "swarm.n_headings=0"]) == 2
     assert "swarm.n_headings" in capsys.readouterr().err
+
+
+def test_shipped_example_scenario_loads():
+    from importlib.resources import as_file, files
+
+    with as_file(files("aoaswarm") / "scenarios" / "example.toml") as path:
+        sc = load_scenario(path)
+    assert sc.name == "example-lossy-comms" and sc.n_uavs == 3
+    assert sc.comms.loss_prob == 0.2 and sc.estimator.distributed and sc.wind.enabled

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import json
 import subprocess
@@ -19,6 +20,8 @@ from aoaswarm.parallel import (
     child_rngs,
     child_seed,
     chunk_size_for,
+    dataclass_from_arrays,
+    dataclass_to_arrays,
     function_name,
     run_chunks,
     split_runs,
@@ -242,3 +245,60 @@ def test_serial_runs_never_import_dask():
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "[]"
+
+
+# -- codecs -----------------------------------------------------------------------------------
+@dataclasses.dataclass(frozen=True)
+class _Chunk:
+    index: int
+    x: np.ndarray
+    ok: np.ndarray
+    share: float = 0.5
+    name: str = "c"
+    flag: bool = True
+    missing: np.ndarray | None = None
+
+
+def test_dataclass_codec_round_trips_through_the_store(tmp_path):
+    chunk = _Chunk(3, np.random.default_rng(1).normal(size=(5, 2)), np.array([True, False]))
+    store = ChunkStore(
+        tmp_path,
+        encode=dataclass_to_arrays,
+        decode=functools.partial(dataclass_from_arrays, _Chunk),
+    )
+    store.bind(_sig())
+    assert store.save(0, chunk).suffix == ".npz"
+    back = store.load(0)
+    assert type(back) is _Chunk and back.missing is None
+    assert (back.index, back.share, back.name, back.flag) == (3, 0.5, "c", True)
+    assert type(back.index) is int and type(back.flag) is bool
+    np.testing.assert_array_equal(back.x, chunk.x)
+    np.testing.assert_array_equal(back.ok, chunk.ok)
+    with pytest.raises(ValueError, match="field 'x'"):
+        dataclass_to_arrays(_Chunk(1, [1.0], np.array([True])))
+
+
+def test_xarray_dataset_round_trips_exactly(tmp_path):
+    import xarray as xr
+
+    rng = np.random.default_rng(2)
+    ds = xr.Dataset(
+        {
+            "pos": (("run", "step", "xy"), rng.normal(size=(3, 4, 2)), {"units": "m"}),
+            "n": ("run", np.arange(3, dtype=np.int32)),
+        },
+        coords={
+            "run": np.array([4, 7, 9]),
+            "pair": ("pair", np.array(["1-2", "1-3"], dtype=object)),
+        },
+        attrs={"seed": 3, "scenario": '{"a": 1}', "interrupted": 0},
+    )
+    store = ChunkStore(tmp_path)
+    store.bind(_sig())
+    assert store.save(1, ds).name == "chunk-000001.xr.npz"
+    assert store.finished() == [1]
+    back = store.load(1)
+    xr.testing.assert_identical(back, ds.assign_coords(pair=ds.pair.astype(str)))
+    assert back["n"].dtype == np.int32 and back.attrs == ds.attrs
+    store.clear()
+    assert not tmp_path.exists() or not any(tmp_path.iterdir())

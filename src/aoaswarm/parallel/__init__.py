@@ -11,6 +11,12 @@ one argument per chunk.
 
 from .base import ChunkFn, JobSignature, args_hash, function_name
 from .chunking import DEFAULT_CHUNK_SECONDS, child_rngs, child_seed, chunk_size_for, split_runs
+from .codecs import (
+    arrays_to_xarray,
+    dataclass_from_arrays,
+    dataclass_to_arrays,
+    xarray_to_arrays,
+)
 from .runner import run_chunks
 from .store import ChunkStore
 
@@ -20,10 +26,14 @@ __all__ = [
     "ChunkStore",
     "JobSignature",
     "args_hash",
+    "arrays_to_xarray",
     "child_rngs",
     "child_seed",
     "chunk_size_for",
+    "dataclass_from_arrays",
+    "dataclass_to_arrays",
     "function_name",
     "run_chunks",
     "split_runs",
+    "xarray_to_arrays",
 ]

@@ -10,13 +10,17 @@ Layout of a store directory::
 Formats, chosen by the result's type (never pickle, so a store is safe to read and
 portable across Python versions):
 
-=============================================  ==========  ===================================
-result type                                    file        read back as
-=============================================  ==========  ===================================
-``dict[str, numpy.ndarray]`` (no object dtype)  ``.npz``    the same dict, exact dtypes/values
-``pyarrow.Table``                              ``.parquet`` the same table (schema metadata kept)
-JSON values (dict / list / str / number)       ``.json``   the JSON value (tuples become lists)
-=============================================  ==========  ===================================
+==============================================  ============  ==================================
+result type                                     file          read back as
+==============================================  ============  ==================================
+``dict[str, numpy.ndarray]`` (no object dtype)  ``.npz``      the same dict, exact dtypes/values
+``xarray.Dataset``                              ``.xr.npz``   the dataset (:mod:`.codecs`)
+``pyarrow.Table``                               ``.parquet``  the table, schema metadata kept
+JSON values (dict / list / str / number)        ``.json``     the JSON value (tuples -> lists)
+==============================================  ============  ==================================
+
+Any other type goes through the store's ``encode`` / ``decode`` pair (e.g.
+:func:`~aoaswarm.parallel.codecs.dataclass_to_arrays`).
 
 A file is written to a temporary name in the same directory, flushed to disk and renamed
 (``os.replace``, atomic on POSIX and Windows), so a crash leaves either the whole chunk or no
@@ -31,16 +35,19 @@ import math
 import os
 import re
 import zipfile
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from .base import JobSignature
+from .codecs import arrays_to_xarray, xarray_to_arrays
 
 MANIFEST = "manifest.json"
 _FORMAT_VERSION = 1
-_CHUNK_RE = re.compile(r"^chunk-(\d{6,})\.(npz|parquet|json)$")
+_CHUNK_RE = re.compile(r"^chunk-(\d{6,})\.(npz|xr\.npz|parquet|json)$")
+_EXTENSIONS = ("npz", "xr.npz", "parquet", "json")
 
 
 class ChunkStore:
@@ -50,6 +57,10 @@ class ChunkStore:
     ----------
     directory : str or os.PathLike
         Where the manifest and chunk files live. One job per directory.
+    encode, decode : callable, optional
+        For chunk results of another type (a dataclass, say): ``encode(result)`` returns one
+        of the storable types of the table above and ``decode(stored)`` rebuilds the result.
+        Both run in the calling process, so the chunk function stays unchanged.
 
     Examples
     --------
@@ -57,8 +68,16 @@ class ChunkStore:
     >>> run_chunks(fn, args, store=store, seed=7)                  # doctest: +SKIP
     """
 
-    def __init__(self, directory: str | os.PathLike) -> None:
+    def __init__(
+        self,
+        directory: str | os.PathLike,
+        *,
+        encode: Callable[[Any], Any] | None = None,
+        decode: Callable[[Any], Any] | None = None,
+    ) -> None:
         self.directory = Path(directory)
+        self.encode = encode
+        self.decode = decode
         self._signature: JobSignature | None = None
 
     def __repr__(self) -> str:
@@ -127,7 +146,7 @@ class ChunkStore:
         """Write chunk ``index`` atomically in the format of its type; return the file path."""
         if self._signature is None:
             raise ValueError("`store`: bind(signature) before saving chunks")
-        ext, write = _writer(result)
+        ext, write = _writer(self.encode(result) if self.encode is not None else result)
         path = self.directory / f"chunk-{int(index):06d}.{ext}"
         _atomic_write(path, write)
         return path
@@ -137,10 +156,22 @@ class ChunkStore:
         path = self._path_of(index)
         if path is None:
             raise ValueError(f"`index`: chunk {index} is not in {self.directory}")
-        return _read(path)
+        stored = _read(path)
+        return self.decode(stored) if self.decode is not None else stored
+
+    def clear(self) -> None:
+        """Delete the manifest and every chunk file (and the directory if then empty)."""
+        if not self.directory.is_dir():
+            return
+        for p in self.directory.iterdir():
+            if _CHUNK_RE.match(p.name) or p.name == MANIFEST or ".tmp-" in p.name:
+                p.unlink()
+        with contextlib.suppress(OSError):
+            self.directory.rmdir()
+        self._signature = None
 
     def _path_of(self, index: int) -> Path | None:
-        for ext in ("npz", "parquet", "json"):
+        for ext in _EXTENSIONS:
             p = self.directory / f"chunk-{int(index):06d}.{ext}"
             if p.exists():
                 return p
@@ -156,6 +187,9 @@ def _writer(result: Any):
             if bad:
                 raise ValueError(f"chunk result: array {bad[0]!r} has object dtype")
             return "npz", lambda p: _write_npz(p, result)
+    if type(result).__name__ == "Dataset" and type(result).__module__.startswith("xarray"):
+        arrays = xarray_to_arrays(result)
+        return "xr.npz", lambda p: _write_npz(p, arrays)
     if type(result).__name__ == "Table" and type(result).__module__.startswith("pyarrow"):
 
         def write_parquet(p):
@@ -169,7 +203,8 @@ def _writer(result: Any):
     except (TypeError, ValueError):
         raise ValueError(
             f"chunk result of type {type(result).__name__} cannot be stored: return a dict of "
-            "numpy arrays, a pyarrow.Table or JSON values"
+            "numpy arrays, an xarray.Dataset, a pyarrow.Table or JSON values (or give the "
+            "store an `encode`)"
         ) from None
     return "json", lambda p: p.write_bytes(raw)
 
@@ -184,7 +219,10 @@ def _write_npz(path: Path, arrays: dict[str, np.ndarray]) -> None:
 
 
 def _read(path: Path) -> Any:
-    ext = path.suffix[1:]
+    ext = path.name.split(".", 1)[1]
+    if ext == "xr.npz":
+        with np.load(path, allow_pickle=False) as z:
+            return arrays_to_xarray({k: z[k] for k in z.files})
     if ext == "npz":
         with np.load(path, allow_pickle=False) as z:
             return {k: z[k] for k in z.files}

@@ -7,18 +7,17 @@ res.rmse, res.crlb_bound, res.subtended, res.final_rmse
 """
 
 from .engine import (
-    MotionState,
     SimulationInterrupted,
-    motion_step,
     resolve_planner,
-    run_seed,
     run_simulation,
     simulate_chunk,
     simulate_runs,
 )
+from .motion import MotionState, motion_step
 from .presets import PRESETS, preset
 from .results import SimulationResult, Violations, load_results, merge_results
 from .scenario import Scenario, load_scenario, validate_scenario
+from .streams import run_seed
 
 __all__ = [
     "PRESETS",

@@ -20,10 +20,14 @@ The emitter truth never enters a message.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 from scipy.special import ndtri
+
+from ..core.angles import wrap_pi
+from ..dynamics.kinematics import clip_turn
 
 
 @dataclass(frozen=True)
@@ -144,3 +148,28 @@ class CommsState:
             self.estimates = np.where(got[..., None], est[:, None], self.estimates)
         self.estimates[:, lead] = estimate
         return self.estimates
+
+
+class CommandLink:
+    """Delayed central commands: decision ``t`` applies at ``t + d`` (:mod:`aoaswarm.sim.engine`).
+
+    ``d = ceil(delay / T)``; until a command arrives each UAV turns toward its last one by
+    at most ``u_max`` per step (initially: straight on); a lost command keeps the previous.
+    """
+
+    def __init__(self, head0, dt: float, u_max: float):
+        self.command = head0.copy()
+        self.pending: list[tuple[int, int, np.ndarray, np.ndarray]] = []
+        self.dt, self.u_max = dt, u_max
+
+    def step(self, t: int, delay: float, u_req, delivered, head) -> np.ndarray:
+        """Queue decision ``t``; apply what is due; next headings toward the command."""
+        d = math.ceil(delay / self.dt - 1e-9) if delay > 0 else 0
+        self.pending.append((t + d, t, u_req, delivered))
+        due = sorted((p for p in self.pending if p[0] <= t), key=lambda p: p[1])
+        self.pending = [p for p in self.pending if p[0] > t]
+        for _, _, u_cmd, ok in due:  # a lost command leaves the previous one
+            self.command = np.where(ok, u_cmd, self.command)
+        dev = np.abs(wrap_pi(self.command - head))
+        turned = clip_turn(head, self.command, u_max=self.u_max)
+        return np.where(dev <= self.u_max, self.command, turned)

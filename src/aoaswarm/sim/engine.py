@@ -39,12 +39,11 @@ all the first bearings and every UAV knows the start configuration (ours).
 
 from __future__ import annotations
 
-import math
 import signal
 import sys
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -52,15 +51,14 @@ from ..core import fisher
 from ..core.angles import wrap_pi
 from ..dynamics.constraints import pair_violation
 from ..dynamics.kinematics import clip_turn
-from ..dynamics.wind import DrydenWind
 from ..planners.base import Planner, SwarmView
-from .comms import CommsModel, CommsState, Message
+from .bound import TruthBound
+from .comms import CommandLink, CommsModel, CommsState, Message
 from .estimation import LoopEstimator
+from .motion import MotionState, motion_step
 from .results import SimulationResult, Violations, information_of
 from .scenario import Scenario
-
-#: cap on the doubles of one block of pre-drawn normals (B x steps x draws), ~16 MB
-_BLOCK_DOUBLES = 2_000_000
+from .streams import RunStreams, planner_rngs
 
 
 class SimulationInterrupted(KeyboardInterrupt):
@@ -70,111 +68,6 @@ class SimulationInterrupted(KeyboardInterrupt):
         super().__init__("simulation interrupted")
         self.result = result
         self.path = path
-
-
-# -- motion (pure) ---------------------------------------------------------------------
-@dataclass(frozen=True)
-class MotionState:
-    """Physical state of ``B`` runs.
-
-    Attributes
-    ----------
-    positions : ndarray, shape (B, M, 2)
-    headings : ndarray, shape (B, M)
-    emitter : ndarray, shape (B, 4)
-        True emitter ``(x, y, vx, vy)`` (velocity 0 for a stationary emitter).
-    gust : ndarray, shape (B, M), or None
-        Last Dryden gust value :math:`\nu(k-1)` (None before the first step or without wind).
-    """
-
-    positions: np.ndarray
-    headings: np.ndarray
-    emitter: np.ndarray
-    gust: np.ndarray | None = None
-
-
-def motion_step(
-    state: MotionState,
-    headings,
-    rng: np.random.Generator | None = None,
-    *,
-    speed: float,
-    dt: float,
-    wind: DrydenWind | None = None,
-    normals=None,
-) -> MotionState:
-    r"""Advance the swarm and the emitter one step (pure: no input is modified).
-
-    .. math::
-        p_i(k+1) = p_i(k) + v_0 T [\cos u_i(k+1), \sin u_i(k+1)]^T + q_i(k), \qquad
-        x_t(k+1) = F x_t(k)
-
-    with the wind displacement :math:`q_i(k)` of eq. 44 from the gust
-    :math:`\nu(k) = a\nu(k-1) + \sqrt{1-a^2} w(k)` (:math:`\nu(0) = w(0)`), zero without wind,
-    and :math:`F` the constant-velocity transition.
-
-    Parameters
-    ----------
-    headings : array_like, shape (B, M)
-        New headings :math:`u(k+1)` [rad] (the caller enforces the turn limit).
-    rng : numpy.random.Generator, optional
-        Source of the gust normals :math:`w(k)` if ``normals`` is not given.
-    normals : array_like, shape (B, M), optional
-        Pre-drawn :math:`w(k)` (the engine's per-run streams).
-    """
-    u = np.asarray(headings, dtype=np.float64)
-    p = state.positions
-    step = speed * dt
-    new = np.empty_like(p)
-    new[..., 0] = p[..., 0] + step * np.cos(u)
-    new[..., 1] = p[..., 1] + step * np.sin(u)
-    gust = None
-    if wind is not None:
-        if normals is None:
-            if rng is None:
-                raise ValueError("`rng` or `normals` is needed for the wind gust")
-            normals = rng.standard_normal(u.shape)
-        w = np.asarray(normals, dtype=np.float64)
-        gust = wind.initial(w) if state.gust is None else wind.step(state.gust, w, dt)
-        new += wind.displacement(gust, dt)
-    e = state.emitter.copy()
-    e[..., :2] += dt * e[..., 2:]
-    return MotionState(positions=new, headings=u.copy(), emitter=e, gust=gust)
-
-
-# -- random streams --------------------------------------------------------------------
-def run_seed(seed: int, run: int) -> np.random.SeedSequence:
-    """The stream of run ``run``: ``SeedSequence(seed).spawn(runs)[run]``."""
-    return np.random.SeedSequence(int(seed), spawn_key=(int(run),))
-
-
-class _Streams:
-    """Per-run generators handing out one vector of standard normals per run and time."""
-
-    def __init__(self, seed: int, runs: np.ndarray, n_draw: int, n_times: int):
-        self.gens = [np.random.Generator(np.random.PCG64(run_seed(seed, b))) for b in runs]
-        self.n = n_draw
-        self.block = max(1, min(n_times, _BLOCK_DOUBLES // max(1, len(runs) * n_draw)))
-        self._buf = np.empty((len(runs), 0, n_draw))
-        self._i = 0
-
-    def next(self) -> np.ndarray:
-        if self._i >= self._buf.shape[1]:
-            self._buf = np.empty((len(self.gens), self.block, self.n))
-            for b, g in enumerate(self.gens):
-                g.standard_normal(out=self._buf[b])
-            self._i = 0
-        self._i += 1
-        return self._buf[:, self._i - 1]
-
-
-def _planner_rngs(seed: int, runs: np.ndarray) -> list[np.random.Generator]:
-    return [
-        np.random.Generator(
-            np.random.PCG64(np.random.SeedSequence(int(seed), spawn_key=(int(b), 0)))
-        )
-        for b in runs
-    ]
 
 
 # -- planners --------------------------------------------------------------------------
@@ -261,6 +154,20 @@ def simulate_chunk(spec: dict) -> SimulationResult:
     )
 
 
+class _Shared(NamedTuple):
+    """One step's exchange: the estimators' inputs and the planner's views."""
+
+    sensors: np.ndarray  # (n, M, 2), n = B or B*M estimation nodes
+    bearings: np.ndarray  # (n, M)
+    mask: np.ndarray | None  # (n, M) received bearings; None = all
+    view_positions: np.ndarray  # (B, M, 2) the leader's knowledge
+    view_headings: np.ndarray  # (B, M)
+    local_positions: np.ndarray  # (B, M, M, 2)
+    local_headings: np.ndarray  # (B, M, M)
+    delivered: np.ndarray | None  # (B, M, M) broadcast delivery (None: perfect comms)
+    command: np.ndarray | None  # (B, M) command delivery (None: all)
+
+
 class _Loop:
     def __init__(self, sc: Scenario, planner: Planner, runs: np.ndarray, seed: int):
         self.sc, self.planner, self.runs, self.seed = sc, planner, runs, seed
@@ -296,6 +203,55 @@ class _Loop:
         )
         return fisher.fim_from_sums(C, X, Y)
 
+    def _share(self, t, pos, head, mean, z, cstate) -> _Shared:
+        """What the estimators and the planner receive at time ``t`` (comms model)."""
+        B, M, lead = self.B, self.M, self.comms.leader
+        if cstate is None:  # perfect comms: everybody has everything, now
+            s_est, z_est = pos, mean
+            if self.distributed:
+                s_est = np.broadcast_to(pos[:, None], (B, M, M, 2)).reshape(B * M, M, 2)
+                z_est = np.broadcast_to(mean[:, None], (B, M, M)).reshape(B * M, M)
+            return _Shared(
+                s_est,
+                z_est,
+                None,
+                pos,
+                head,
+                np.broadcast_to(pos[:, None], (B, M, M, 2)),
+                np.broadcast_to(head[:, None], (B, M, M)),
+                None,
+                None,
+            )
+        eye = np.eye(M, dtype=bool)
+        zc = z[:, M * self.N + self.n_wind :] if self.comms.loss_prob else None
+        ok, cmd_ok = self.comms.delivered(pos, zc)
+        arrived = cstate.exchange(Message(pos, head, mean, ok, t), pos, head)
+        if t == 0:  # the synchronized start exchange
+            got, a_pos, a_z = np.ones((B, M, M), bool), pos, mean
+        elif arrived is None or arrived.step == 0:  # nothing new (step 0's bearings are used)
+            got, a_pos, a_z = np.broadcast_to(eye, (B, M, M)), pos, mean
+        else:
+            got, a_pos, a_z = arrived.delivered, arrived.positions, arrived.bearings
+        # receiver a's bearing set: its own (current) and the others' that arrived
+        s_all = np.where(eye[None, :, :, None], pos[:, None], a_pos[:, None])
+        z_all = np.where(eye[None], mean[:, None], a_z[:, None])
+        if self.distributed:
+            s_est, z_est = s_all.reshape(B * M, M, 2), z_all.reshape(B * M, M)
+            m_est = got.reshape(B * M, M)
+        else:
+            s_est, z_est, m_est = s_all[:, lead], z_all[:, lead], got[:, lead]
+        return _Shared(
+            s_est,
+            z_est,
+            None if m_est.all() else m_est,
+            cstate.positions[:, lead],
+            cstate.headings[:, lead],
+            cstate.positions,
+            cstate.headings,
+            ok,
+            cmd_ok,
+        )
+
     def run(self, progress: bool) -> SimulationResult:
         sc, B, M, K = self.sc, self.B, self.M, self.K
         ctx, pl = self.ctx, self.planner
@@ -305,7 +261,6 @@ class _Loop:
         est = LoopEstimator(sc)
         dim = est.dim
         n_pair = M * (M - 1) // 2
-        eye = np.eye(M, dtype=bool)
 
         pos0 = np.broadcast_to(sc.swarm.positions, (B, M, 2)).copy()
         head0 = np.broadcast_to(sc.swarm.headings, (B, M)).copy()
@@ -328,27 +283,15 @@ class _Loop:
         v_pair = np.zeros((B, K, n_pair))
         wall = np.zeros(K)
 
-        # accumulated information along the true path (prior information first)
-        if cv_truth:
-            J = np.zeros((B, 4, 4))
-            F_inv = np.eye(4)
-            F_inv[0, 2] = F_inv[1, 3] = -sc.swarm.dt
-        else:
-            J = np.zeros((B, 2, 2))
-        if sc.estimator.prior == "gaussian":
-            J[:, 0, 0] = J[:, 1, 1] = sc.estimator.prior_std**-2
-            if cv_truth:
-                J[:, 2, 2] = J[:, 3, 3] = sc.estimator.prior_velocity_std**-2
-
-        streams = _Streams(self.seed, self.runs, self.n_draw, K + 1)
+        bound = TruthBound(sc, B)
+        streams = RunStreams(self.seed, self.runs, self.n_draw, K + 1)
         if pl.per_run_rng:
-            plan_rngs = _planner_rngs(self.seed, self.runs)
+            plan_rngs = planner_rngs(self.seed, self.runs)
         else:
-            plan_rngs = _planner_rngs(self.seed, self.runs[:1])
+            plan_rngs = planner_rngs(self.seed, self.runs[:1])
         cstate = None if self.comms.perfect else CommsState(self.comms, pos0, head0)
         pl.reset(batch=B, n_uavs=M, context=ctx)
-        command = head0.copy()
-        pending: list[tuple[int, int, np.ndarray, np.ndarray]] = []
+        commands = CommandLink(head0, sc.swarm.dt, c.u_max)
 
         bar = None
         if progress:
@@ -364,39 +307,11 @@ class _Loop:
                 mean = self._measure(pos, emitter, z)
 
                 # -- share ------------------------------------------------------------
-                cmd_ok = None
-                if cstate is None:
-                    s_est, z_est, m_est = pos, mean, None
-                    if self.distributed:
-                        s_est = np.broadcast_to(pos[:, None], (B, M, M, 2)).reshape(B * M, M, 2)
-                        z_est = np.broadcast_to(mean[:, None], (B, M, M)).reshape(B * M, M)
-                    view_pos, view_head = pos, head
-                    loc_pos = np.broadcast_to(pos[:, None], (B, M, M, 2))
-                    loc_head = np.broadcast_to(head[:, None], (B, M, M))
-                else:
-                    zc = z[:, self.M * self.N + self.n_wind :] if self.comms.loss_prob else None
-                    ok, cmd_ok = self.comms.delivered(pos, zc)
-                    arrived = cstate.exchange(Message(pos, head, mean, ok, t), pos, head)
-                    if t == 0 or arrived is None or (arrived.step == 0 and t > 0):
-                        got = np.broadcast_to(eye, (B, M, M)) if t > 0 else np.ones((B, M, M), bool)
-                        a_pos, a_z = pos, mean
-                    else:
-                        got, a_pos, a_z = arrived.delivered, arrived.positions, arrived.bearings
-                    s_all = np.where(eye[None, :, :, None], pos[:, None], a_pos[:, None])
-                    z_all = np.where(eye[None], mean[:, None], a_z[:, None])
-                    if self.distributed:
-                        s_est = s_all.reshape(B * M, M, 2)
-                        z_est = z_all.reshape(B * M, M)
-                        m_est = got.reshape(B * M, M)
-                    else:
-                        s_est, z_est, m_est = s_all[:, lead], z_all[:, lead], got[:, lead]
-                    if m_est.all():
-                        m_est = None
-                    view_pos, view_head = cstate.positions[:, lead], cstate.headings[:, lead]
-                    loc_pos, loc_head = cstate.positions, cstate.headings
+                sh = self._share(t, pos, head, mean, z, cstate)
 
                 # -- estimate ---------------------------------------------------------
-                x, P = est.start(s_est, z_est, m_est) if t == 0 else est.update(s_est, z_est, m_est)
+                args = (sh.sensors, sh.bearings, sh.mask)
+                x, P = est.start(*args) if t == 0 else est.update(*args)
                 if self.distributed:
                     x_loc = x.reshape(B, M, dim)
                     P_loc = P.reshape(B, M, dim, dim)
@@ -406,23 +321,14 @@ class _Loop:
                     if cstate is None:
                         x_loc = np.broadcast_to(x[:, None], (B, M, dim))
                     else:
-                        x_loc = cstate.share_estimate(x, ok)
+                        x_loc = cstate.share_estimate(x, sh.delivered)
 
                 # -- record time t ----------------------------------------------------
                 out_pos[:, t], out_head[:, t], out_emit[:, t] = pos, head, emitter[:, :2]
                 out_est[:, t], out_cov[:, t] = x_lead, P_lead[:, :2, :2]
                 if out_local is not None:
                     out_local[:, t] = x_loc
-                Jm = self._truth_info(pos, emitter)
-                if cv_truth:
-                    if t > 0:
-                        J = F_inv.T @ J @ F_inv
-                    J = J.copy()
-                    J[:, :2, :2] += Jm
-                    out_ctr[:, t] = _position_crlb_trace(J)
-                else:
-                    J = J + Jm
-                    out_ctr[:, t] = fisher.criterion_of(J, "trace")
+                out_ctr[:, t] = bound.add(self._truth_info(pos, emitter))
                 done = t
                 if bar is not None:
                     bar.update(1)
@@ -431,13 +337,13 @@ class _Loop:
 
                 # -- plan -------------------------------------------------------------
                 view = SwarmView(
-                    positions=view_pos,
-                    headings=view_head,
+                    positions=sh.view_positions,
+                    headings=sh.view_headings,
                     estimate=x_lead[:, :2],
                     info=information_of(P_lead[:, :2, :2]),
                     step=t,
-                    local_positions=loc_pos,
-                    local_headings=loc_head,
+                    local_positions=sh.local_positions,
+                    local_headings=sh.local_headings,
                     local_estimates=x_loc[..., :2],
                 )
                 t0 = time.perf_counter()
@@ -467,17 +373,8 @@ class _Loop:
                     delay = float(pl.decision_delay(ctx))
                     if getattr(pl, "measured_delay", False):
                         delay += wall[t] / B
-                    d = math.ceil(delay / sc.swarm.dt - 1e-9) if delay > 0 else 0
-                    ok_cmd = np.ones((B, M), bool) if cmd_ok is None else cmd_ok
-                    pending.append((t + d, t, u_req, ok_cmd))
-                    due = sorted((p for p in pending if p[0] <= t), key=lambda p: p[1])
-                    pending = [p for p in pending if p[0] > t]
-                    for _, _, u_cmd, ok_c in due:
-                        command = np.where(ok_c, u_cmd, command)
-                    dev = np.abs(wrap_pi(command - head))
-                    u_next = np.where(
-                        dev <= c.u_max, command, clip_turn(head, command, u_max=c.u_max)
-                    )
+                    ok_cmd = np.ones((B, M), bool) if sh.command is None else sh.command
+                    u_next = commands.step(t, delay, u_req, ok_cmd, head)
                     est_used = np.broadcast_to(x_lead[:, None, :2], (B, M, 2))
                 else:
                     u_next = u_req
@@ -531,18 +428,6 @@ def _range_violation(positions, estimate, c) -> np.ndarray:
     d = positions - estimate
     r = np.sqrt(d[..., 0] ** 2 + d[..., 1] ** 2)
     return np.maximum(c.r_low - r, 0.0) + np.maximum(r - c.r_high, 0.0)
-
-
-def _position_crlb_trace(J) -> np.ndarray:
-    """Trace of the position block of :math:`J^{-1}` for 4x4 information; inf if singular."""
-    w = np.linalg.eigvalsh(J)
-    sing = ~(w[:, 0] > fisher.SINGULAR_RTOL * np.maximum(w[:, -1], 0.0))
-    out = np.full(J.shape[0], np.inf)
-    ok = ~sing
-    if ok.any():
-        inv = np.linalg.inv(J[ok])
-        out[ok] = inv[:, 0, 0] + inv[:, 1, 1]
-    return out
 
 
 def run_simulation(

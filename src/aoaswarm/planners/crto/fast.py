@@ -16,9 +16,9 @@ collision / comms constraints create, the solver
 1. starts from several deterministic points (straight ahead, two Jacobi best-response
    iterations from it, the two extreme turns, and spread quasi-random points), all
    processed as one batch, and
-2. after the sweeps, tries joint moves of each pair of UAVs whose pairwise constraint is
-   active (all :math:`n^2` candidates of the pair), from the best few descents of each
-   state, then sweeps again.
+2. after the sweeps, tries joint moves of each pair of UAVs whose pairwise constraint
+   blocks a single move of either at the current choice (all :math:`n^2` candidates of the
+   pair), from the best few descents of each state, then sweeps again.
 
 The result is the lexicographic best over the starts. Deterministic: no random numbers,
 unless ``random_starts`` are requested with an ``rng``.
@@ -121,6 +121,14 @@ class _Descent:
         for i in range(M - 1):
             for k in range(i + 1, M):
                 rows = np.nonzero(allowed & p.pair_active[self.bidx, i, k])[0]
+                if rows.size == 0:
+                    continue
+                # only where the pair constraint blocks a single move of i or k right now
+                P = p.pair[self.bidx[rows], i, k]  # (R, n, n)
+                si, sk = self.idx[rows, i], self.idx[rows, k]
+                r0 = np.arange(rows.size)
+                blocks = (P[r0, :, sk] > 0).any(axis=-1) | (P[r0, si, :] > 0).any(axis=-1)
+                rows = rows[blocks]
                 if rows.size == 0:
                     continue
                 b = self.bidx[rows]

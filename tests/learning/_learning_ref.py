@@ -62,3 +62,37 @@ def exhaustive_labeller(positions, headings, estimate, context, rng=None):
     order = np.lexsort((val, viol), axis=-1)[:, 0]
     best = joint[np.arange(B), order]
     return best, val[np.arange(B), order], viol[np.arange(B), order] == 0.0
+
+
+def safety_loop(u, lp, lh, le, context):
+    """The DCAG safety filter written agent by agent with the library's violation functions."""
+    c = context.constraints
+    step = context.speed * context.dt
+    margin = 2.0 * step * np.sin(0.5 * c.u_max)
+    B, M = u.shape
+    out = u.copy()
+    for b in range(B):
+        for a in range(M):
+            cur = lh[b, a, a]
+            cands = np.append(
+                candidate_headings(cur, u_max=c.u_max, n_headings=context.n_headings), u[b, a]
+            )
+            viol = []
+            for h in cands:
+                p = lp[b, a, a] + step * np.array([np.cos(h), np.sin(h)])
+                r = np.hypot(*(p - le[b, a]))
+                v = max(c.r_low - r, 0.0) + max(r - c.r_high, 0.0)
+                for j in range(M):
+                    if j == a:
+                        continue
+                    q = lp[b, a, j] + step * np.array([np.cos(lh[b, a, j]), np.sin(lh[b, a, j])])
+                    d = np.hypot(*(p - q))
+                    v += max(c.c_low + margin - d, 0.0) + max(d - (c.c_high - margin), 0.0)
+                viol.append(v)
+            viol = np.array(viol)
+            if viol[-1] > 0:
+                best = viol[:-1].min()
+                ok = np.flatnonzero(viol[:-1] <= best + 1e-9)
+                k = ok[np.argmin(np.abs(wrap_pi(cands[ok] - u[b, a])))]
+                out[b, a] = cands[k]
+    return out

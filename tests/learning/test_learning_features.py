@@ -73,12 +73,15 @@ def test_sincos_decode_clips_to_the_turn_limit():
     np.testing.assert_allclose(decode(spec, out, cur), [[spec.u_max, 0.1]], atol=1e-12)
 
 
-def test_dual_decode_uses_the_range_away_from_its_wrap_point():
+def test_dual_decode_is_the_circular_mean_turned_toward_at_the_limit():
     spec = PolicySpec(n_uavs=2, mode="paper", head="dual", u_max=np.pi)
     cur = np.zeros((1, 2))
-    # near pi the [-pi, pi] output is unreliable (here -3.0 for a target of ~3.13): use [0, 2pi]
-    out = np.array([[[-3.0, 3.13], [0.3, 5.0]]])
-    np.testing.assert_allclose(decode(spec, out, cur), [[3.13, 0.3]], atol=1e-12)
+    # both outputs read as angles: -3.0 and 3.13 average across pi, 0.3 and 2pi + 0.1 to 0.2
+    out = np.array([[[-3.0, 3.13], [0.3, 2 * np.pi + 0.1]]])
+    want = [wrap_pi(0.5 * (3.13 + 2 * np.pi - 3.0)), 0.2]
+    np.testing.assert_allclose(decode(spec, out, cur), [want], atol=1e-12)
+    limited = PolicySpec(n_uavs=2, mode="paper", head="dual")
+    np.testing.assert_allclose(decode(limited, out, cur), [[-limited.u_max, 0.2]], atol=1e-12)
 
 
 def test_bad_view_shapes_are_value_errors():

@@ -90,11 +90,8 @@ def run_dataset(args) -> int:
     _int_opt("spot-check", args.spot_check, 0)
     if args.workers is None or args.workers < 1:
         raise UsageError(f"--workers: must be >= 1, got {args.workers}")
-    if args.workers > 1 or args.scheduler:
-        raise UsageError(
-            "--workers/--scheduler: parallel dataset generation is not available yet "
-            "(use --workers 1)"
-        )
+    if args.workers > 1 and args.scheduler:
+        raise UsageError("--workers and --scheduler: give one of them")
     from ..planners.crto import SOLVERS
 
     if args.solver not in SOLVERS:
@@ -124,7 +121,9 @@ def run_dataset(args) -> int:
     if out.parent and not out.parent.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    ds = generate_dataset(config, context, progress=not args.quiet)
+    ds = generate_dataset(
+        config, context, progress=not args.quiet, workers=args.workers, scheduler=args.scheduler
+    )
     seconds = time.perf_counter() - t0
     ds.save(out)
     spot = ds.metadata["spot_check"]

@@ -74,9 +74,20 @@ def _policy_for(m: int, context, tmp: Path) -> tuple[DCAGPolicy, str]:
 
 
 def bench_dcag(
-    *, sizes=SIZES, batch: int = 4096, repeats: int = 200, label_configs: int = 256
-) -> dict:
-    """Run the benchmark; returns ``{"dcag": [row per M, ...]}`` (see the module docstring)."""
+    *,
+    sizes=SIZES,
+    batch: int = 4096,
+    repeats: int = 200,
+    label_configs: int = 256,
+    quick: bool = False,
+) -> list[dict]:
+    """Run the benchmark; one row per M (see the module docstring).
+
+    ``aoaswarm bench dcag --json`` prints ``{"dcag": [row, ...]}``. ``quick``: M = 2, 3, 8
+    with small batches and few repeats (a smoke test).
+    """
+    if quick:
+        sizes, batch, repeats, label_configs = (2, 3, 8), 256, 20, 32
     from ..planners.crto import optimize_headings
     from ..planners.dcag import DCAGPlanner
 
@@ -127,10 +138,10 @@ def bench_dcag(
                 generate_chunk(0, cfg, context)
                 row["labelling_configs_per_s"] = n / (time.perf_counter() - t0)
             rows.append(row)
-    return {"dcag": rows}
+    return rows
 
 
 if __name__ == "__main__":  # pragma: no cover
     import json
 
-    print(json.dumps(bench_dcag(), indent=1))
+    print(json.dumps({"dcag": bench_dcag()}, indent=1))

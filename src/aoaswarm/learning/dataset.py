@@ -529,6 +529,12 @@ def assemble_chunks(
     )
 
 
+def chunk_task(arg) -> DatasetChunk:
+    """Worker entry point: ``arg = (chunk_index, config dict, context dict)`` (plain data)."""
+    index, config, context = arg
+    return generate_chunk(int(index), DatasetConfig(**config), context_from_dict(context))
+
+
 def generate_dataset(
     config: DatasetConfig,
     context: PlanningContext | None = None,
@@ -536,12 +542,34 @@ def generate_dataset(
     labeller: Labeller | None = None,
     reference: Labeller | None = None,
     progress: bool = False,
+    workers: int = 1,
+    scheduler: str | None = None,
 ) -> HeadingDataset:
-    """All chunks of ``config``, serially, assembled (same result as any parallel order)."""
-    from tqdm.auto import tqdm
+    """All chunks of ``config``, assembled; serial, or on ``workers`` local processes or a Dask
+    ``scheduler`` (:func:`aoaswarm.parallel.run_chunks`) with the same result."""
+    context = context or default_context()
+    if workers == 1 and scheduler is None:
+        from tqdm.auto import tqdm
 
-    chunks = [
-        generate_chunk(i, config, context, labeller=labeller, reference=reference)
-        for i in tqdm(range(config.n_chunks), disable=not progress, desc="labelling", unit="chunk")
-    ]
+        chunks = [
+            generate_chunk(i, config, context, labeller=labeller, reference=reference)
+            for i in tqdm(
+                range(config.n_chunks), disable=not progress, desc="labelling", unit="chunk"
+            )
+        ]
+    else:
+        if labeller is not None or reference is not None:
+            raise ValueError("custom `labeller`/`reference` run in this process only (workers=1)")
+        from ..parallel import run_chunks
+
+        args = [(i, config.to_dict(), context_to_dict(context)) for i in range(config.n_chunks)]
+        chunks = run_chunks(
+            chunk_task,
+            args,
+            workers=workers,
+            scheduler=scheduler,
+            progress=progress,
+            desc="labelling",
+            seed=config.seed,
+        )
     return assemble_chunks(chunks, config, context)

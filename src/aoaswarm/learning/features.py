@@ -27,7 +27,7 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..core.angles import wrap_2pi, wrap_pi
+from ..core.angles import dual_decode, wrap_2pi, wrap_pi
 from .base import PolicySpec
 
 #: distance scale of the proximity indicators, in steps v0*T
@@ -155,29 +155,23 @@ def encode(spec: PolicySpec, local_positions, local_headings, local_estimates) -
 def decode(spec: PolicySpec, outputs, current) -> np.ndarray:
     r"""Next headings ``(B, M)`` in :math:`(-\pi, \pi]` from network outputs ``(B, M, O)``.
 
-    - ``"dual"``: the heading in the :math:`[-\pi, \pi]` output where that output lies within
-      :math:`\pi/2` of 0 (far from its own wrap point), else the :math:`[0, 2\pi]` output
-      (then far from *its* wrap point); then turned toward at the turn limit.
+    - ``"dual"``: the circular mean of the two outputs read as angles
+      (:func:`~aoaswarm.core.angles.dual_decode`), then turned toward at the turn limit. The
+      paper's loss trains only the better of the two outputs per sample, so at run time either
+      may be off; of the rules we measured (the output away from its own wrap point, the one
+      deeper inside its continuous half, the circular mean) the mean deviates least.
     - ``"classes"``: the candidate turn of the largest logit.
     - ``"sincos"``: ``atan2(sin, cos)`` of the turn, clipped to :math:`\pm u_{max}`.
     """
     o = np.asarray(outputs, dtype=np.float64)
     cur = np.asarray(current, dtype=np.float64)
     if spec.head == "dual":
-        p1, p2 = o[..., 0], o[..., 1]
-        desired = np.where(np.abs(p1) <= 0.5 * np.pi, p1, p2)
-        delta = np.clip(wrap_pi(desired - cur), -spec.u_max, spec.u_max)
+        delta = np.clip(wrap_pi(dual_decode(o) - cur), -spec.u_max, spec.u_max)
     elif spec.head == "classes":
         delta = spec.turn_offsets[np.argmax(o, axis=-1)]
     else:
         delta = np.clip(np.arctan2(o[..., 0], o[..., 1]), -spec.u_max, spec.u_max)
     return wrap_pi(cur + delta)
-
-
-def desired_heading(spec: PolicySpec, outputs) -> np.ndarray:
-    """Paper mode only: the unclipped heading the network asks for (used in the deviation)."""
-    o = np.asarray(outputs, dtype=np.float64)
-    return wrap_pi(np.where(np.abs(o[..., 0]) <= 0.5 * np.pi, o[..., 0], o[..., 1]))
 
 
 def targets(spec: PolicySpec, labels, current) -> np.ndarray:
@@ -212,7 +206,6 @@ __all__ = [
     "as_complex",
     "cis",
     "decode",
-    "desired_heading",
     "encode",
     "full_view",
     "own_bearing",

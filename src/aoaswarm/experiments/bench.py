@@ -22,6 +22,7 @@ BENCHMARKS: dict[str, str] = {
     "estimators": "aoaswarm.estimators.bench:bench_estimators",
     "crto": "aoaswarm.planners.crto.bench:crto_benchmark",
     "sim": "aoaswarm.sim.bench:bench_sim",
+    "dcag": "aoaswarm.learning.bench:bench_dcag",
 }
 
 #: name -> keyword arguments of a small run (``--quick``)
@@ -30,6 +31,7 @@ QUICK: dict[str, dict] = {
     "estimators": {"quick": True},
     "crto": {"quick": True},
     "sim": {"runs": 20, "steps": 20, "trace_memory": False},
+    "dcag": {"quick": True},
 }
 
 #: issue 2 target for :func:`bench_fisher` on one core

@@ -28,7 +28,7 @@ def _rows(bench) -> list[dict]:
     for r in rows:
         if not {"uavs", "solver", "decision_time_s"} <= set(r):
             raise ValueError(
-                "`bench` rows need 'uavs', 'solver' and 'decision_time_s', got " f"{sorted(r)}"
+                f"`bench` rows need 'uavs', 'solver' and 'decision_time_s', got {sorted(r)}"
             )
     return rows
 

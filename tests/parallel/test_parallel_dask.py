@@ -1,16 +1,12 @@
 """run_chunks on real dask.distributed LocalClusters of 2 worker processes.
 
-Most tests share one module-scoped cluster (start-up costs 1.5-6 s on the shared 2-core VM)
-and reach it through ``scheduler=``; two start their own through ``workers=2``, the path the
-CLI takes. The shared cluster's scheduler has ``allowed-failures = 0``, so the one worker death
-it sees surfaces as ``KilledWorker`` at once and exercises run_chunks' own resubmission (the
-path taken on clusters we do not configure); the ``workers=2`` kill test exercises the
-scheduler-side retry of the clusters run_chunks starts. A timeout guards against a hung cluster.
+Most tests use the session's shared cluster (``scheduler`` fixture, conftest.py); two start
+their own through ``workers=2``, the path the CLI takes; the ``workers=2`` kill test exercises
+the scheduler-side retry of the clusters run_chunks starts. A timeout guards against a hung
+cluster.
 """
 
 from __future__ import annotations
-
-import logging
 
 import _toy_chunks as toy
 import numpy as np
@@ -25,20 +21,6 @@ pytestmark = pytest.mark.timeout(240)
 # a client gathering a result from a worker that just died retries the connection until this
 # timeout (30 s by default) before it reschedules the chunk; 5 s keeps the kill tests short
 FAST_RECONNECT = {"distributed.comm.timeouts.connect": "5s"}
-
-
-@pytest.fixture(scope="module")
-def scheduler():
-    with dask.config.set({"distributed.scheduler.allowed-failures": 0}):
-        cluster = distributed.LocalCluster(
-            n_workers=2,
-            threads_per_worker=1,
-            processes=True,
-            dashboard_address=":0",
-            silence_logs=logging.CRITICAL,
-        )
-    with cluster:
-        yield cluster.scheduler_address
 
 
 def _assert_same(got, want):

@@ -60,6 +60,12 @@ def register(subparsers) -> None:
     )
     p.add_argument("--workers", type=int, default=1, help="worker processes (scale-out)")
     p.add_argument("--scheduler", help="address of a Dask scheduler (scale-out)")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted chunked run from the chunks kept in OUT/chunks",
+    )
+    p.add_argument("--chunk-runs", type=int, help="runs per chunk (default: ~1 s of work each)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
@@ -108,10 +114,10 @@ def run(args) -> int:
 
     if args.workers is None or args.workers < 1:
         raise UsageError(f"--workers: must be >= 1, got {args.workers}")
-    if args.workers > 1 or args.scheduler:
-        raise UsageError(
-            "--workers/--scheduler: parallel simulation is not available yet (use --workers 1)"
-        )
+    if args.chunk_runs is not None and args.chunk_runs < 1:
+        raise UsageError(f"--chunk-runs: must be >= 1, got {args.chunk_runs}")
+    # chunked (scale-out) whenever asked, or when OUT/chunks holds an unfinished chunked run
+    chunked = args.workers > 1 or bool(args.scheduler) or args.resume
     sc = load(args)
     if args.print_scenario:
         sys.stdout.write(sc.to_toml())
@@ -119,17 +125,41 @@ def run(args) -> int:
     options = _pairs(args.planner_option, option="--planner-option")
     out = Path(args.out)
     results = out / "results.nc"
+    chunked = chunked or (out / "chunks").exists()
     # SIGTERM stops like Ctrl-C (the finished steps are kept)
     prev = signal.getsignal(signal.SIGTERM)
     signal.signal(signal.SIGTERM, _raise_interrupt)
     try:
-        res = run_simulation(
-            sc,
-            planner=args.planner,
-            planner_options=options or None,
-            progress=not args.quiet,
-            results_path=results,
-        )
+        if chunked:  # scale-out: chunks of runs, finished chunks kept in OUT/chunks
+            from ..experiments.scaleout import (
+                ScaleOutInterrupted,
+                report_interrupt,
+                simulate_parallel,
+            )
+
+            try:
+                res = simulate_parallel(
+                    sc,
+                    planner=args.planner,
+                    planner_options=options or None,
+                    workers=args.workers,
+                    scheduler=args.scheduler,
+                    store_dir=out / "chunks",
+                    resume=args.resume,
+                    chunk_runs=args.chunk_runs,
+                    progress=not args.quiet,
+                    results_path=results,
+                )
+            except ScaleOutInterrupted as exc:
+                return report_interrupt(exc, "simulate")
+        else:
+            res = run_simulation(
+                sc,
+                planner=args.planner,
+                planner_options=options or None,
+                progress=not args.quiet,
+                results_path=results,
+            )
         status = 0
     except SimulationInterrupted as exc:
         res, status = exc.result, 130

@@ -22,6 +22,7 @@ KEYS = {
     "max_rel_diff_vs_reference",
     "target_receiver_evals_per_s",
     "meets_target",
+    "load_avg_1min",
 }
 
 

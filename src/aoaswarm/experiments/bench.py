@@ -12,6 +12,7 @@ keeps its benchmark in its own module and registers it here with one line.
 from __future__ import annotations
 
 import importlib
+import os
 import time
 
 import numpy as np
@@ -109,8 +110,10 @@ def bench_fisher(
     Times :func:`aoaswarm.core.fisher.trace_crlb_chunked` (validated, and with
     ``check=False``) on one core, best of ``repeats``, and beside it the naive
     :func:`reference_trace_crlb` on the first ``reference_configs`` configurations; reports
-    receiver evaluations per second (configurations x receivers / s), wall and CPU time, and
-    the agreement with the reference.
+    receiver evaluations per second (configurations x receivers / s) from wall and from CPU
+    time (the latter is less sensitive to other jobs on a shared machine; the 1-minute load
+    average is reported too), and the agreement with the reference. The scene: emitters
+    within 2 km of the origin, receivers 1-20 km away (the paper's R_l, R_h), N = 50.
     """
     from ..core import fisher
     from ..core.noise import RangeDependentNoise
@@ -152,4 +155,6 @@ def bench_fisher(
         "max_rel_diff_vs_reference": float(np.max(np.abs(tr[:n_ref] / ref - 1.0))),
         "target_receiver_evals_per_s": FISHER_TARGET,
         "meets_target": bool(rate >= FISHER_TARGET),
+        # wall time on a shared machine depends on other jobs: report the load beside it
+        "load_avg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
     }

@@ -44,6 +44,11 @@ def register(subparsers) -> None:
     )
     d.add_argument("--workers", type=int, default=1, help="worker processes (scale-out)")
     d.add_argument("--scheduler", help="address of a Dask scheduler (scale-out)")
+    d.add_argument(
+        "--resume",
+        action="store_true",
+        help="continue an interrupted run from the finished chunks kept in OUT.chunks/",
+    )
     d.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     d.add_argument("--quiet", action="store_true", help="no progress bar")
     d.set_defaults(func=run_dataset)
@@ -81,7 +86,7 @@ def _int_opt(name, value, low):
 
 
 def run_dataset(args) -> int:
-    from ..learning.dataset import DatasetConfig, default_context, generate_dataset
+    from ..learning.dataset import DatasetConfig, default_context
 
     _int_opt("uavs", args.uavs, 2)
     _int_opt("samples", args.samples, 1)
@@ -121,11 +126,23 @@ def run_dataset(args) -> int:
     if out.parent and not out.parent.exists():
         out.parent.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    ds = generate_dataset(
-        config, context, progress=not args.quiet, workers=args.workers, scheduler=args.scheduler
-    )
+    # scale-out: finished chunks are kept in OUT.chunks/ until the file is written (--resume)
+    from ..experiments.scaleout import ScaleOutInterrupted, dataset_parallel, report_interrupt
+
+    try:
+        ds = dataset_parallel(
+            config,
+            context,
+            workers=args.workers,
+            scheduler=args.scheduler,
+            store_dir=out.with_name(out.name + ".chunks"),
+            resume=args.resume,
+            progress=not args.quiet,
+            out_path=out,
+        )
+    except ScaleOutInterrupted as exc:
+        return report_interrupt(exc, "dataset")
     seconds = time.perf_counter() - t0
-    ds.save(out)
     spot = ds.metadata["spot_check"]
     summary = {
         "path": str(out),

@@ -35,11 +35,6 @@ def _assert_same(got, want):
 ARGS = [(3, r) for r in split_runs(60, 6)]
 
 
-def test_local_cluster_of_two_workers_matches_serial():
-    serial = run_chunks(toy.seeded_chunk, ARGS, progress=False)
-    _assert_same(run_chunks(toy.seeded_chunk, ARGS, workers=2, progress=False), serial)
-
-
 def test_existing_scheduler_matches_serial_in_chunk_order(scheduler):
     serial = run_chunks(toy.seeded_chunk, ARGS, progress=False)
     got = run_chunks(toy.seeded_chunk, ARGS, scheduler=scheduler, progress=False)
@@ -138,3 +133,15 @@ def test_unreachable_scheduler_is_a_clear_error():
         pytest.raises(ValueError, match="`scheduler`: cannot connect"),
     ):
         run_chunks(toy.seeded_chunk, ARGS[:1], scheduler="tcp://127.0.0.1:9", progress=False)
+
+
+def test_local_cluster_serves_several_jobs():
+    from aoaswarm.parallel import local_cluster
+
+    serial = run_chunks(toy.seeded_chunk, ARGS, progress=False)
+    with local_cluster(2) as address:
+        assert address.startswith("tcp://")
+        for _ in range(2):
+            _assert_same(
+                run_chunks(toy.seeded_chunk, ARGS, scheduler=address, progress=False), serial
+            )

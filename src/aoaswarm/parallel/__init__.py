@@ -17,7 +17,7 @@ from .codecs import (
     dataclass_to_arrays,
     xarray_to_arrays,
 )
-from .runner import run_chunks
+from .runner import local_cluster, run_chunks
 from .store import ChunkStore
 
 __all__ = [
@@ -33,6 +33,7 @@ __all__ = [
     "dataclass_from_arrays",
     "dataclass_to_arrays",
     "function_name",
+    "local_cluster",
     "run_chunks",
     "split_runs",
     "xarray_to_arrays",

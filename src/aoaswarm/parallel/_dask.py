@@ -10,9 +10,10 @@ times, so a dying worker costs its chunk a re-run, never the job. For the cluste
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import uuid
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import Any
 
 
@@ -47,19 +48,29 @@ def run(
         with client:
             _submit_all(distributed, client, fn, todo, retries, key_prefix, on_result)
         return
-    config = {
-        "distributed.scheduler.allowed-failures": max(retries, 1),
-    }
-    with dask.config.set(config):
-        cluster = distributed.LocalCluster(
+    with _local_cluster(dask, distributed, workers, retries) as cluster:
+        with distributed.Client(cluster, set_as_default=False) as client:
+            _submit_all(distributed, client, fn, todo, retries, key_prefix, on_result)
+
+
+def _local_cluster(dask, distributed, workers: int, retries: int):
+    """A LocalCluster of ``workers`` single-threaded processes, no dashboard, quiet logs."""
+    with dask.config.set({"distributed.scheduler.allowed-failures": max(retries, 1)}):
+        return distributed.LocalCluster(
             n_workers=workers,
             threads_per_worker=1,
             processes=True,
             dashboard_address=":0",
             silence_logs=logging.ERROR,
         )
-        with cluster, distributed.Client(cluster, set_as_default=False) as client:
-            _submit_all(distributed, client, fn, todo, retries, key_prefix, on_result)
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int, *, retries: int = 2) -> Iterator[str]:
+    """Start a local cluster for several jobs; yields its scheduler address (see runner)."""
+    dask, distributed = _import()
+    with _local_cluster(dask, distributed, workers, retries) as cluster:
+        yield cluster.scheduler_address
 
 
 def _submit_all(distributed, client, fn, todo, retries, key_prefix, on_result) -> None:

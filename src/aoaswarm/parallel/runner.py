@@ -17,8 +17,9 @@ returns exactly what an uninterrupted job returns.
 
 from __future__ import annotations
 
+import contextlib
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 from typing import Any
 
 from ..core._validate import positive_int
@@ -130,6 +131,26 @@ def run_chunks(
     finally:
         bar.close()
     return results
+
+
+@contextlib.contextmanager
+def local_cluster(workers: int, *, retries: int = 2) -> Iterator[str]:
+    """A ``dask.distributed.LocalCluster`` of ``workers`` processes kept open for several jobs.
+
+    ``run_chunks(workers=N)`` starts and closes a cluster per call (1.5-6 s on a small
+    machine); to run many jobs on one cluster, pass the address this yields as ``scheduler``::
+
+        with local_cluster(2) as address:
+            a = run_chunks(fn, args_a, scheduler=address)
+            b = run_chunks(fn, args_b, scheduler=address)
+
+    ``retries`` sets how many worker deaths a task survives on the scheduler side.
+    """
+    workers = positive_int("workers", workers)
+    from . import _dask
+
+    with _dask.local_cluster(workers, retries=int(retries)) as address:
+        yield address
 
 
 def _progress_bar(enabled: bool, *, total: int, initial: int, desc: str):

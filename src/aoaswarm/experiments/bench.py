@@ -24,6 +24,7 @@ BENCHMARKS: dict[str, str] = {
     "crto": "aoaswarm.planners.crto.bench:crto_benchmark",
     "sim": "aoaswarm.sim.bench:bench_sim",
     "dcag": "aoaswarm.learning.bench:bench_dcag",
+    "scaleout": "aoaswarm.experiments.scaleout_bench:bench_scaleout",
 }
 
 #: name -> keyword arguments of a small run (``--quick``)
@@ -33,6 +34,7 @@ QUICK: dict[str, dict] = {
     "crto": {"quick": True},
     "sim": {"runs": 20, "steps": 20, "trace_memory": False},
     "dcag": {"quick": True},
+    "scaleout": {"runs": 64, "steps": 10, "dataset_samples": 256, "dataset_chunk": 64},
 }
 
 #: issue 2 target for :func:`bench_fisher` on one core

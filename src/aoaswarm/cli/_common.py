@@ -17,7 +17,7 @@ class UsageError(ValueError):
 class Parser(argparse.ArgumentParser):
     """ArgumentParser whose errors are one line on stderr and exit status 2."""
 
-    def error(self, message):  # noqa: D401 - argparse API
+    def error(self, message):  # argparse API
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 

@@ -43,9 +43,14 @@ def register(subparsers) -> None:
     p.add_argument(
         "--generations",
         metavar="G1,G2,...",
-        help="training checkpoints flown in Fig. 11 (the last is the training length)",
+        help="checkpoints of the paper-mode CMA-ES training flown in Fig. 11 (the last is "
+        "its length)",
     )
-    p.add_argument("--optimizer", choices=("adam", "cmaes"), help="training of the main network")
+    p.add_argument(
+        "--optimizer",
+        choices=("adam", "cmaes"),
+        help="training of the improved-mode network (Fig. 10)",
+    )
     p.add_argument("--only", metavar="KEY,...", help="run only these tasks (see --list)")
     p.add_argument("--list", action="store_true", help="list the tasks and exit")
     p.add_argument(
@@ -130,7 +135,7 @@ def run(args) -> int:
     manifest = reproduce(settings, args.out, progress=not args.quiet)
     failed = [t["key"] for t in manifest["tasks"] if t["status"] == "failed"]
     status = 0
-    if any(t["status"] == "interrupted" for t in manifest["tasks"]):
+    if manifest["interrupted"]:
         status = 130
     elif failed:
         status = 1

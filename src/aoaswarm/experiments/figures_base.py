@@ -36,7 +36,7 @@ PROFILES: dict[str, dict] = {
         "efficiency_runs": 2000,
         "map_points": 161,
         "solver_states": 500,
-        "paper_mode_generations": 1000,
+        "improved_generations": 1000,
     },
     "quick": {
         "runs": 100,
@@ -48,19 +48,20 @@ PROFILES: dict[str, dict] = {
         "efficiency_runs": 500,
         "map_points": 101,
         "solver_states": 100,
-        "paper_mode_generations": 300,
+        "improved_generations": 300,
     },
     "tiny": {
         "runs": 4,
         "steps": 40,
         "dataset_samples": 200,
-        "checkpoints": (0, 2, 5),
+        "checkpoints": (0, 2, 5, 10),
         "timing_uavs": (2, 3, 5),
         "timing_repeats": 2,
         "efficiency_runs": 40,
         "map_points": 21,
         "solver_states": 6,
-        "paper_mode_generations": 3,
+        "improved_generations": 3,
+        "optimizer": "cmaes",
     },
 }
 
@@ -83,8 +84,12 @@ class Settings:
     dataset_samples : int
         Configurations of the DCAG training set (M = 2) of Table 1 and Figs. 10-11.
     checkpoints : tuple of int
-        Training generations whose networks fly in Fig. 11 (the last is the training length).
+        Generations of the paper-mode network (CMA-ES, the paper's evolutionary training)
+        whose checkpoints fly in Fig. 11; the last is its training length.
+    improved_generations : int
+        Training length of our improved-mode network (second row of Fig. 10).
     optimizer : {"adam", "cmaes"}
+        Training of the improved-mode network.
         Training of the main (improved-mode) network of Figs. 10-11.
     overrides : tuple of (str, value)
         Scenario fields changed for every closed-loop figure (``--set wind.gain=5``).
@@ -106,14 +111,21 @@ class Settings:
     efficiency_runs: int = 500
     map_points: int = 101
     solver_states: int = 100
-    paper_mode_generations: int = 300
+    improved_generations: int = 300
     overrides: tuple[tuple[str, object], ...] = ()
     only: tuple[str, ...] | None = None
 
     def __post_init__(self):
         if self.profile not in PROFILES:
             raise ValueError(f"`profile` must be one of {tuple(PROFILES)}, got {self.profile!r}")
-        for name in ("runs", "dataset_samples", "timing_repeats", "efficiency_runs", "workers"):
+        for name in (
+            "runs",
+            "dataset_samples",
+            "timing_repeats",
+            "efficiency_runs",
+            "workers",
+            "improved_generations",
+        ):
             object.__setattr__(self, name, positive_int(name, getattr(self, name)))
         if self.steps is not None:
             object.__setattr__(self, "steps", positive_int("steps", self.steps))
@@ -142,7 +154,7 @@ class Settings:
 
     @property
     def generations(self) -> int:
-        """Training length: the last checkpoint."""
+        """Training length of the paper-mode network: the last checkpoint."""
         return self.checkpoints[-1]
 
     def to_json(self) -> dict:

@@ -83,13 +83,22 @@ def dataset(run, m: int, *, paper: bool = False):
     return run.cached(("dataset", m, paper), make)
 
 
-def training(run, m: int, *, paper: bool = False):
-    """Train the run's networks for ``m`` UAVs with checkpoints (cached).
+def torch_available() -> bool:
+    from importlib.util import find_spec
 
-    ``paper=False``: our default improved mode, ``settings.optimizer``, checkpoints at
-    ``settings.checkpoints``. ``paper=True``: the paper's mode (inputs r and phi in both
-    ranges, M hidden layers of 2M units, dual output) trained by CMA-ES on paper-style
-    labels for ``settings.paper_mode_generations`` generations.
+    return find_spec("torch") is not None
+
+
+def training(run, m: int, *, paper: bool = False):
+    """Train one of the run's networks for ``m`` UAVs (cached); ``(TrainResult, TrainConfig)``.
+
+    ``paper=True``: the paper's mode (inputs r and phi in both ranges, dual output; for M = 2
+    the 4 hidden layers of 12 units of its sec. VI-B), trained by CMA-ES (the paper's
+    evolutionary algorithm) on paper-style labels, with checkpoints at
+    ``settings.checkpoints``. ``paper=False``: our improved mode (rotation-invariant sin/cos
+    features, current headings, a classifier over the candidate turns), trained with
+    ``settings.optimizer`` for ``settings.improved_generations``; ``None`` when that needs
+    torch and torch is not installed (the ``[train]`` extra).
     """
 
     def make():
@@ -97,20 +106,31 @@ def training(run, m: int, *, paper: bool = False):
         from ..learning.train import TrainConfig, train
 
         s = run.settings
-        ds = dataset(run, m, paper=paper)
         ctx = _context(run, m)
         if paper:
-            spec = PolicySpec.from_context(m, ctx, mode="paper")
-            g = s.paper_mode_generations
-            cfg = TrainConfig(optimizer="cmaes", generations=g, checkpoints=(g,), seed=s.seed)
-        else:
-            spec = PolicySpec.from_context(m, ctx)
+            hidden = (12,) * 4 if m == 2 else (2 * m,) * m
+            spec = PolicySpec.from_context(m, ctx, mode="paper", hidden=hidden)
+            # separable CMA-ES: O(n) per sample, no eigendecompositions of the 578-parameter
+            # covariance (the full one costs seconds per generation)
             cfg = TrainConfig(
-                optimizer=s.optimizer,
+                optimizer="cmaes",
                 generations=s.generations,
                 checkpoints=s.checkpoints,
                 seed=s.seed,
+                cma_diagonal=True,
             )
+        else:
+            if s.optimizer == "adam" and not torch_available():
+                run.log("  torch is not installed: the improved-mode training is skipped")
+                return None
+            spec = PolicySpec.from_context(m, ctx)
+            cfg = TrainConfig(
+                optimizer=s.optimizer,
+                generations=s.improved_generations,
+                checkpoints=(s.improved_generations,),
+                seed=s.seed,
+            )
+        ds = dataset(run, m, paper=paper)
         stem = run.path(f"models/dcag_m{m}{'_paper' if paper else ''}.onnx")
         run.log(
             f"  train M = {m} ({spec.mode} mode, {cfg.optimizer}, {cfg.generations} "
@@ -122,12 +142,15 @@ def training(run, m: int, *, paper: bool = False):
     return run.cached(("training", m, paper), make)
 
 
-def checkpoint(run, m: int, generation: int) -> str:
+def checkpoint(run, m: int, generation: int, *, paper: bool = True) -> str:
+    """Path of the checkpoint of ``generation`` of one of the run's trainings."""
     from ..learning.train import checkpoint_path
 
-    res, _ = training(run, m)
-    p = checkpoint_path(run.path(f"models/dcag_m{m}.onnx"), generation)
-    if str(p) not in res.checkpoints and not Path(p).is_file():
+    got = training(run, m, paper=paper)
+    if got is None:
+        raise ValueError(f"no {'paper' if paper else 'improved'}-mode training for M = {m}")
+    p = checkpoint_path(run.path(f"models/dcag_m{m}{'_paper' if paper else ''}.onnx"), generation)
+    if str(p) not in got[0].checkpoints and not Path(p).is_file():
         raise ValueError(f"no checkpoint of generation {generation} for M = {m}")
     return str(p)
 
@@ -136,7 +159,7 @@ def dcag_model(run, m: int) -> tuple[dict, str, list[str]]:
     """Planner options, label and notes of the DCAG network the closed-loop figures fly.
 
     The bundled model for ``m`` UAVs where there is one; otherwise the network trained in
-    this run (improved mode, last checkpoint).
+    this run (improved mode if torch is there, else the paper mode).
     """
     from ..learning import bundled_model_path
 
@@ -144,16 +167,14 @@ def dcag_model(run, m: int) -> tuple[dict, str, list[str]]:
     if p is not None:
         meta = _model_meta(p)
         return {}, "DCAG", [f"DCAG: the bundled model {p.name} ({meta})."]
-    _, cfg = training(run, m)
-    path = checkpoint(run, m, run.settings.generations)
-    return (
-        {"model": path},
-        "DCAG",
-        [
-            f"DCAG: no bundled model for M = {m}; flying the network trained in this run "
-            f"({cfg.optimizer}, {cfg.generations} generations, {Path(path).name})."
-        ],
+    paper = training(run, m) is None
+    _, cfg = training(run, m, paper=paper)
+    path = checkpoint(run, m, cfg.generations, paper=paper)
+    note = (
+        f"DCAG: no bundled model for M = {m}; flying the network trained in this run "
+        f"({cfg.optimizer}, {cfg.generations} generations, {Path(path).name})."
     )
+    return {"model": path}, "DCAG", [note]
 
 
 def _model_meta(path) -> str:
@@ -172,12 +193,12 @@ def _model_meta(path) -> str:
     )
 
 
-def _history_at(history, generation: int, split: str) -> list[float]:
+def _history_at(history, generation: int, split: str, metric: str = "deg"):
+    """Per-UAV ``{split}_{metric}`` at the recorded generation nearest ``generation``."""
     gens = sorted({h["generation"] for h in history})
     g = min(gens, key=lambda x: abs(x - generation))
-    return [
-        h[f"{split}_deg"] for h in sorted(history, key=lambda h: h["uav"]) if h["generation"] == g
-    ], g
+    rows = sorted((h for h in history if h["generation"] == g), key=lambda h: h["uav"])
+    return [h.get(f"{split}_{metric}", float("nan")) for h in rows], g
 
 
 # -- Table 1 ----------------------------------------------------------------------------------
@@ -284,31 +305,36 @@ def fig10(run) -> list[Record]:
     """Train/test mean deviation per generation for each UAV's network (M = 2)."""
     from ..plots.learning import plot_training
 
-    res, cfg = training(run, 2)
     pres, pcfg = training(run, 2, paper=True)
-    fig, axes = figure(2, 2, size=(10.0, 7.0), squeeze=False)
+    imp = training(run, 2)
+    fig, axes = figure(2 if imp else 1, 2, size=(10.0, 7.0 if imp else 3.8), squeeze=False)
     plot_training(pres.history, baselines=pres.baselines, axes=axes[0])
-    plot_training(res.history, baselines=res.baselines, axes=axes[1])
     for a, ax in enumerate(axes[0]):
         ax.set_title(f"({'ab'[a]}) UAV {a + 1}: paper mode, CMA-ES")
-    for a, ax in enumerate(axes[1]):
-        ax.set_title(f"({'ab'[a]}) UAV {a + 1}: improved mode, {cfg.optimizer}")
+    runs = [("paper mode", pres, pcfg)]
+    if imp:
+        plot_training(imp[0].history, baselines=imp[0].baselines, axes=axes[1])
+        for a, ax in enumerate(axes[1]):
+            ax.set_title(f"UAV {a + 1}: improved mode, {imp[1].optimizer}")
+        runs.append(("improved mode", *imp))
     img = save_png(run, fig, "fig10.png")
-    rows = {k: [] for k in ("mode", "optimizer", "generation", "uav", "train_deg", "test_deg")}
-    for mode, r, c in (("paper", pres, pcfg), ("improved", res, cfg)):
+    keys = ("generation", "uav", "train_deg", "test_deg", "train_paper_deg", "test_paper_deg")
+    rows = {k: [] for k in ("mode", "optimizer", *keys)}
+    for mode, r, c in runs:
         for h in r.history:
             rows["mode"].append(mode)
             rows["optimizer"].append(c.optimizer)
-            for k in ("generation", "train_deg", "test_deg"):
-                rows[k].append(h[k])
-            rows["uav"].append(h["uav"] + 1)
+            for k in keys:
+                rows[k].append(h.get(k, float("nan")) + (1 if k == "uav" else 0))
     data = write_csv(run, "fig10.csv", rows)
     claims = []
-    for mode, r, c in (("paper mode", pres, pcfg), ("improved mode", res, cfg)):
-        d0, _ = _history_at(r.history, 0, "train")
+    for mode, r, c in runs:
+        metric = "paper_deg" if mode == "paper mode" else "deg"
+        what = "smaller of the two wrapped deviations" if metric == "paper_deg" else "deviation"
+        d0, _ = _history_at(r.history, 0, "train", metric)
         claims.append(
             Claim(
-                f"{mode}: initial mean deviation (UAV 1, 2)",
+                f"{mode}: initial mean {what} (UAV 1, 2)",
                 "about 90 deg",
                 f"{', '.join(fmt(v) for v in d0)} deg",
                 "info",
@@ -316,34 +342,49 @@ def fig10(run) -> list[Record]:
             )
         )
         if c.generations >= 100:
-            d100, g = _history_at(r.history, 100, "train")
+            d100, g = _history_at(r.history, 100, "train", metric)
             claims.append(
                 Claim(
-                    f"{mode}: after {g} generations",
-                    "about 5 deg",
+                    f"{mode}: training {what} after {g} generations",
+                    "about 5 deg after 100 generations",
                     f"{', '.join(fmt(v) for v in d100)} deg",
                     verdict(max(d100) <= 7.5, partly=max(d100) <= 15),
                     d100,
                 )
             )
-        dl, g = _history_at(r.history, c.generations, "test")
+        dl, g = _history_at(r.history, c.generations, "test", metric)
         claims.append(
             Claim(
-                f"{mode}: held-out deviation after {g} generations",
+                f"{mode}: held-out {what} after {g} generations",
                 "below 1 deg after 10000 generations",
                 f"{', '.join(fmt(v) for v in dl)} deg",
                 verdict(max(dl) < 1.0, partly=max(dl) < 3.0),
                 dl,
             )
         )
-    base = res.baselines
     notes = [
-        "Deviation: mean |wrap(u_hat - u*)| of the decoded next heading against the CRTO label "
-        "(aoaswarm.learning.train), on the training split and on the held-out test split.",
-        "Baselines on the test split (improved-mode labels): keep heading "
-        f"{', '.join(fmt(v) for v in base.get('keep_heading', []))} deg, turn toward the "
-        f"emitter {', '.join(fmt(v) for v in base.get('toward_emitter', []))} deg.",
+        "Deviation (train_deg, test_deg): mean |wrap(u_hat - u*)| of the decoded heading against "
+        "the CRTO label on the training and the held-out split (aoaswarm.learning.train); for "
+        "the paper mode the turn limit is lifted (labels over the full circle) and the paper's "
+        "loss, the smaller of the deviations in the two angle ranges, is also recorded.",
+        f"Paper mode: {pcfg.generations} CMA-ES generations on {run.settings.dataset_samples} "
+        "configurations, 4 hidden layers of 12 units (sec. VI-B). Baselines on its test split: "
+        f"keep heading {', '.join(fmt(v) for v in pres.baselines.get('keep_heading', []))} deg, "
+        f"turn toward the emitter "
+        f"{', '.join(fmt(v) for v in pres.baselines.get('toward_emitter', []))} deg.",
     ]
+    if not imp:
+        notes.append("The improved-mode row needs torch (pip install -e '.[train]'): skipped.")
+    params = {
+        "configurations": run.settings.dataset_samples,
+        "paper": {
+            "optimizer": pcfg.optimizer,
+            "generations": pcfg.generations,
+            "checkpoints": list(pcfg.checkpoints),
+        },
+    }
+    if imp:
+        params["improved"] = {"optimizer": imp[1].optimizer, "generations": imp[1].generations}
     return [
         Record(
             key="fig10",
@@ -353,15 +394,7 @@ def fig10(run) -> list[Record]:
             image=img,
             data=data,
             claims=claims,
-            params={
-                "configurations": run.settings.dataset_samples,
-                "improved": {
-                    "optimizer": cfg.optimizer,
-                    "generations": cfg.generations,
-                    "checkpoints": list(cfg.checkpoints),
-                },
-                "paper": {"optimizer": pcfg.optimizer, "generations": pcfg.generations},
-            },
+            params=params,
             notes=notes,
         )
     ]
@@ -369,16 +402,17 @@ def fig10(run) -> list[Record]:
 
 # -- Fig. 11 ----------------------------------------------------------------------------------
 def fig11(run) -> list[Record]:
-    """Closed loop (M = 2) flying the networks of each checkpoint (and the bundled model)."""
+    """Closed loop (M = 2) flying the paper-mode network of each checkpoint (and, when there
+    are fewer than four checkpoints, the bundled improved-mode model as panel d)."""
     from ..learning import bundled_model_path
     from ..plots.sim import plot_paths
 
-    res, cfg = training(run, 2)
+    res, cfg = training(run, 2, paper=True)
     sc = run.scenario("paper-2uav")
     panels = [(g, checkpoint(run, 2, g), f"{g} generations") for g in cfg.checkpoints]
     bundled = bundled_model_path(2)
     if len(panels) < 4 and bundled is not None:
-        panels.append((None, None, "bundled model"))
+        panels.append((None, None, "bundled improved-mode model"))
     records = []
     for i, (g, path, label) in enumerate(panels[:4]):
         letter = "abcd"[i]
@@ -386,7 +420,8 @@ def fig11(run) -> list[Record]:
         b = median_run(sim)
         fig, ax = figure(size=(6.0, 6.0))
         plot_paths(sim, run=b, ax=ax)
-        ax.set_title(f"({letter}) DCAG after {label} (run {int(sim.run_index[b])})")
+        what = "paper-mode DCAG after " if g is not None else "DCAG, "
+        ax.set_title(f"({letter}) {what}{label} (run {int(sim.run_index[b])})")
         img = save_png(run, fig, f"fig11{letter}.png")
         data = paths_csv(
             run,
@@ -396,7 +431,7 @@ def fig11(run) -> list[Record]:
             header=[f"DCAG network: {label}; median-error run of {sim.runs}"],
         )
         phi = np.rad2deg(sim.subtended[:, 0])
-        dev = _history_at(res.history, g, "test")[0] if g is not None else None
+        dev = _history_at(res.history, g, "test", "paper_deg")[0] if g is not None else None
         paper_txt = {
             0: "no ability to optimize the headings",
             100: "begins to learn to adjust",
@@ -415,7 +450,7 @@ def fig11(run) -> list[Record]:
         if dev is not None:
             claims.append(
                 Claim(
-                    "held-out deviation of this network",
+                    "held-out deviation of this network (paper's loss)",
                     "-",
                     f"{', '.join(fmt(v) for v in dev)} deg",
                     "info",
@@ -426,7 +461,8 @@ def fig11(run) -> list[Record]:
         if g is None:
             notes.append(
                 f"Panel (d) flies the bundled model ({_model_meta(bundled)}): this run "
-                f"trained {cfg.generations} generations, not the paper's 10000."
+                f"trained the paper-mode network for {cfg.generations} generations, not the "
+                "paper's 10000."
             )
         records.append(
             Record(

@@ -59,7 +59,7 @@ def fig13d(run) -> list[Record]:
     cb, db = crto_bench(run), dcag_bench(run)
     fig, ax = figure(size=(7.0, 4.8))
     plot_decision_times(cb, ax=ax)
-    rows = sorted(db["dcag"], key=lambda r: r["uavs"])
+    rows = sorted(db["dcag"] if isinstance(db, dict) else db, key=lambda r: r["uavs"])
     m = np.array([r["uavs"] for r in rows])
     t_dc = np.array([r["decision_time_s"] for r in rows])
     ax.plot(m, t_dc, "D-", color="tab:green", label="DCAG (ours, one swarm decision)")

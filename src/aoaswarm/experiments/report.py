@@ -256,7 +256,7 @@ def render(manifest: dict, out) -> str:
         f"cores). Claims: {counts['agrees']} agree, {counts['partly']} partly, "
         f"{counts['differs']} differ, {counts['info']} for information.</p>"
     )
-    if manifest.get("interrupted"):
+    if manifest.get("interrupted") or not manifest.get("complete", True):
         pend = ", ".join(manifest.get("pending", []))
         body.append(
             f"<p class='warn'>This run was interrupted or incomplete: the figures below "

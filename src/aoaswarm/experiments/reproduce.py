@@ -17,6 +17,7 @@ current figure's step; the finished figures are kept and the report is written w
 
 from __future__ import annotations
 
+import contextlib
 import json
 import math
 import platform
@@ -149,27 +150,23 @@ def reproduce(settings: Settings, out, *, progress: bool = True) -> dict:
         prev = signal.signal(signal.SIGTERM, _raise_interrupt)
     except ValueError:  # not the main thread
         prev = None
+    current = None
     try:
         for i, key in enumerate(keys):
+            current = key
             desc, fn = FIGURES[key]
             run.log(f"({i + 1}/{len(keys)}) {key}: {desc}")
             t0 = time.perf_counter()
             try:
                 recs = fn(run)
             except KeyboardInterrupt:
-                interrupted = True
-                tasks.append({"key": key, "status": "interrupted"})
-                run.log(f"interrupted during {key}; keeping the finished figures")
-                break
+                raise
             except Exception as exc:  # a failing task must not lose the others
+                tb = traceback.format_exc()[-4000:]
                 tasks.append(
-                    {
-                        "key": key,
-                        "status": "failed",
-                        "error": f"{exc}"[:2000],
-                        "traceback": traceback.format_exc()[-4000:],
-                    }
+                    {"key": key, "status": "failed", "error": f"{exc}"[:2000], "traceback": tb}
                 )
+                current = None
                 run.log(f"  {key} FAILED: {exc}")
                 continue
             dt = time.perf_counter() - t0
@@ -177,30 +174,43 @@ def reproduce(settings: Settings, out, *, progress: bool = True) -> dict:
                 r.seconds = r.seconds or dt / max(len(recs), 1)
             records.extend(recs)
             tasks.append({"key": key, "status": "done", "seconds": dt})
+            current = None
             run.log(f"  {key} done in {dt:.1f} s ({len(recs)} panels)")
+            seconds = time.perf_counter() - t_start
             _write_manifest(
-                out,
-                _manifest(
-                    settings,
-                    run,
-                    records,
-                    tasks,
-                    keys,
-                    started,
-                    time.perf_counter() - t_start,
-                    True,
-                ),
+                out, _manifest(settings, run, records, tasks, keys, started, seconds, False)
             )
+    except KeyboardInterrupt:
+        interrupted = True
+        if current is not None:
+            tasks.append({"key": current, "status": "interrupted"})
+        run.log(
+            f"interrupted{f' during {current}' if current else ''}; keeping the finished figures"
+        )
     finally:
         if prev is not None:
             signal.signal(signal.SIGTERM, prev)
-    manifest = _manifest(
-        settings, run, records, tasks, keys, started, time.perf_counter() - t_start, interrupted
-    )
-    _write_manifest(out, manifest)
-    report.write_report(manifest, out)
+    # a second Ctrl-C while the manifest and the report are written must not lose them
+    with _ignoring_sigint():
+        seconds = time.perf_counter() - t_start
+        manifest = _manifest(settings, run, records, tasks, keys, started, seconds, interrupted)
+        _write_manifest(out, manifest)
+        report.write_report(manifest, out)
     run.log(f"report: {out / 'report.html'} ({time.perf_counter() - t_start:.0f} s)")
     return manifest
+
+
+@contextlib.contextmanager
+def _ignoring_sigint():
+    try:
+        prev = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    except ValueError:  # not the main thread
+        prev = None
+    try:
+        yield
+    finally:
+        if prev is not None:
+            signal.signal(signal.SIGINT, prev)
 
 
 def _manifest(settings, run, records, tasks, keys, started, seconds, interrupted) -> dict:
@@ -212,7 +222,8 @@ def _manifest(settings, run, records, tasks, keys, started, seconds, interrupted
         "settings": settings.to_json(),
         "started": started,
         "seconds": seconds,
-        "interrupted": bool(interrupted) or len(done) < len(keys),
+        "interrupted": bool(interrupted),
+        "complete": len(done) == len(keys),
         "tasks": tasks,
         "pending": [k for k in keys if k not in {t["key"] for t in tasks}],
         "records": [r.to_json() for r in records],

@@ -221,6 +221,17 @@ def test_interrupted_serial_job_resumes_without_recomputing(tmp_path):
         )
 
 
+def test_a_damaged_chunk_file_is_computed_again(tmp_path, capsys):
+    args = [(4, r) for r in split_runs(12, 4)]
+    want = run_chunks(toy.seeded_chunk, args, store=ChunkStore(tmp_path), seed=4, progress=False)
+    (tmp_path / "chunk-000001.npz").write_bytes(b"not a zip file")
+    got = run_chunks(toy.seeded_chunk, args, store=ChunkStore(tmp_path), seed=4, progress=False)
+    assert "chunk 1" in capsys.readouterr().err
+    for g, w in zip(got, want, strict=True):
+        np.testing.assert_array_equal(g["x"], w["x"])
+    np.testing.assert_array_equal(ChunkStore(tmp_path).load(1)["x"], want[1]["x"])
+
+
 @pytest.mark.parametrize(
     ("kw", "name"),
     [

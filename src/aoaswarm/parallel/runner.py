@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import sys
+import zipfile
 from collections.abc import Iterator, Sequence
 from typing import Any
 
@@ -97,9 +98,17 @@ def run_chunks(
         store.bind(JobSignature.of(fn, chunk_args, seed=seed))
 
     results: list[Any] = [None] * len(chunk_args)
-    done = set(store.finished()) & set(range(len(chunk_args))) if store is not None else set()
-    for i in done:
-        results[i] = store.load(i)
+    done: set[int] = set()
+    for i in store.finished() if store is not None else ():
+        if i >= len(chunk_args):
+            continue
+        try:
+            results[i] = store.load(i)
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile) as exc:
+            # unreadable (damaged outside our atomic writes): computed again, overwritten
+            sys.stderr.write(f"aoaswarm: chunk {i} in {store.directory} unreadable ({exc})\n")
+            continue
+        done.add(i)
     todo = [(i, a) for i, a in enumerate(chunk_args) if i not in done]
 
     def finish(i: int, value: Any) -> None:

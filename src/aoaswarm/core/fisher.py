@@ -135,19 +135,20 @@ def _sums(dx, dy, noise, variance_term, *, check=False):
     The hot kernel. Every operation is elementwise on contiguous rows, and the sums over
     receivers follow a fixed order (never BLAS), so a configuration gives bit-identical sums
     in any batch or chunk (serial and parallel runs agree exactly). ``check`` raises for a
-    zero range; ``dx`` is overwritten.
+    zero range; ``dx`` and ``dy`` are overwritten.
     """
-    dx2 = dx * dx
-    dy2 = dy * dy
-    r2 = dx2 + dy2
+    # in place where possible: few live temporaries keep the chunk in cache
+    p = dx * dx
+    dx *= dy  # dx y
+    dy *= dy
+    r2 = p + dy
+    p -= dy  # dx^2 - dy^2
     if check and not r2.all():
         _raise_on_emitter(r2, rows=True)
     c, w = noise.sum_terms(r2, variance_term=variance_term)  # w = d / r^2
-    dx2 -= dy2
-    dx2 *= w  # d cos(2 phi)
-    dx *= dy
+    p *= w  # d cos(2 phi)
     dx *= w  # d sin(2 phi) / 2
-    return _rowsum(c), _rowsum(dx2), 2.0 * _rowsum(dx), r2
+    return _rowsum(c), _rowsum(p), 2.0 * _rowsum(dx), r2
 
 
 def coefficients(sensors, emitter, noise, *, samples=1, variance_term=True, check=True):

@@ -150,16 +150,21 @@ class RangeDependentNoise(NoiseModel):
         if all_far or far.any():
             q = u * (1.0 / self.beta)
             if variance_term:
-                c_far = (q + 2.0) * u
-                w_far = (2.0 - q) * u
+                c_far = q + 2.0
+                c_far *= u
+                w_far = 2.0 - q
+                w_far *= u
                 w_far *= u
             else:
                 c_far = q * u
-                w_far = -c_far * u
+                w_far = -c_far
+                w_far *= u
+            del q
             if all_far:
                 return c_far, w_far
         c_near = u * (1.0 / self.floor)
-        w_near = -c_near * u
+        w_near = -c_near
+        w_near *= u
         if not far.any():
             return c_near, w_near
         # every branch evaluates the same expressions, so results do not depend on the batch

@@ -34,7 +34,7 @@ QUICK: dict[str, dict] = {
     "crto": {"quick": True},
     "sim": {"runs": 20, "steps": 20, "trace_memory": False},
     "dcag": {"quick": True},
-    "scaleout": {"runs": 64, "steps": 10, "dataset_samples": 256, "dataset_chunk": 64},
+    "scaleout": {"runs": 32, "steps": 5, "dataset_samples": 128, "dataset_chunk": 32},
 }
 
 #: issue 2 target for :func:`bench_fisher` on one core
@@ -104,7 +104,7 @@ def bench_fisher(
     receivers: int = 8,
     chunk: int | None = None,
     reference_configs: int = 100_000,
-    repeats: int = 3,
+    repeats: int = 5,
     seed: int = 0,
 ) -> dict:
     """tr CRLB of ``configs`` random swarm-emitter configurations of ``receivers`` each.

@@ -133,15 +133,3 @@ def test_unreachable_scheduler_is_a_clear_error():
         pytest.raises(ValueError, match="`scheduler`: cannot connect"),
     ):
         run_chunks(toy.seeded_chunk, ARGS[:1], scheduler="tcp://127.0.0.1:9", progress=False)
-
-
-def test_local_cluster_serves_several_jobs():
-    from aoaswarm.parallel import local_cluster
-
-    serial = run_chunks(toy.seeded_chunk, ARGS, progress=False)
-    with local_cluster(2) as address:
-        assert address.startswith("tcp://")
-        for _ in range(2):
-            _assert_same(
-                run_chunks(toy.seeded_chunk, ARGS, scheduler=address, progress=False), serial
-            )

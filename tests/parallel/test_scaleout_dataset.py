@@ -59,8 +59,9 @@ def _dataset_argv(out, samples, chunk):
     return [*argv, "--seed", "5", "--spot-check", "2", "--out", str(out), "--json", "--quiet"]
 
 
-def test_cli_workers_2_writes_the_serial_file(tmp_path, capsys):
-    assert main([*_dataset_argv(tmp_path / "a.parquet", 90, 15), "--workers", "2"]) == 0
+def test_cli_on_dask_writes_the_serial_file(tmp_path, capsys, scheduler):
+    # (--workers 2 starts a LocalCluster through the same code as simulate's CLI test)
+    assert main([*_dataset_argv(tmp_path / "a.parquet", 90, 15), "--scheduler", scheduler]) == 0
     summary = json.loads(capsys.readouterr().out)
     assert main(_dataset_argv(tmp_path / "b.parquet", 90, 15)) == 0
     assert json.loads(capsys.readouterr().out)["data_hash"] == summary["data_hash"]

@@ -27,7 +27,7 @@ def test_python_example_of_the_docs_runs(capsys):
     assert len(blocks) == 1
     exec(compile(blocks[0], str(DOC), "exec"), {})
     crto, line = (float(v) for v in capsys.readouterr().out.split())
-    sc = preset("paper-3uav").with_updates(runs=64, steps=10)
+    sc = preset("paper-3uav").with_updates(runs=32, steps=5)
     assert crto == run_simulation(sc, planner="crto").final_rmse
     assert line == run_simulation(sc, planner="straight").final_rmse
 

@@ -59,8 +59,9 @@ def serial():
 
 def test_chunk_size_is_about_a_second_of_work_and_independent_of_workers():
     sc = preset("paper-3uav").with_updates({"runs": 1000, "steps": 200, "estimator.kind": "ekf"})
-    straight, crto = simulation_chunk_runs(sc, "straight"), simulation_chunk_runs(sc, "crto")
-    assert MIN_CHUNK_RUNS <= crto < straight <= 1000  # CRTO costs more per run
+    assert simulation_chunk_runs(sc, "straight") == simulation_chunk_runs(sc, "crto") == 250
+    many = sc.with_updates(runs=100_000, steps=2)  # tiny runs: 1 s of work is more runs
+    assert simulation_chunk_runs(many, "straight") > MIN_CHUNK_RUNS
     assert simulation_chunk_runs(sc.with_updates(runs=10), "crto") == 10
     chunks = simulation_chunks(sc, planner="crto")
     assert [i for c in chunks for i in c["runs"]] == list(range(1000))

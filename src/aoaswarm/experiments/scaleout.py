@@ -43,8 +43,11 @@ from ..parallel import (
 ESTIMATOR_SECONDS = {"ekf": 5e-5, "plkf": 5e-5, "ml": 2.5e-4, "ple": 1e-4, "bc_ple": 1e-4}
 #: extra cost of the planner's decision per run-step for M = 3 [s]
 PLANNER_SECONDS = {"straight": 0.0, "dcag": 2e-5, "crto": 2.5e-4}
-#: fewer runs than this per chunk waste the batch-axis vectorization
-MIN_CHUNK_RUNS = 32
+#: fewer runs than this per chunk waste the batch-axis vectorization: CPU per run-step of
+#: CRTO-fast + EKF (M = 3) at batches of 32 / 128 / 256 / 512 / 1000 runs measured 304 / 211 /
+#: 188 / 154 / 151 us, straight line 82 / 33 / 25 / 20 / 19 us (2-core VM, 2026-12-13); 250
+#: runs keep the loss near 20 % and still give 1000 runs 4 chunks to balance over workers
+MIN_CHUNK_RUNS = 250
 
 
 class ScaleOutInterrupted(KeyboardInterrupt):
@@ -99,7 +102,11 @@ def _run(fn, chunk_args, *, store, workers, scheduler, progress, desc, seed):
 
 # -- simulation ---------------------------------------------------------------------------------
 def simulation_chunk_runs(scenario, planner: str | None = None) -> int:
-    """Runs per chunk so that a chunk is about 1 s of work (and >= :data:`MIN_CHUNK_RUNS`)."""
+    """Runs per chunk: about 1 s of work or more, and >= :data:`MIN_CHUNK_RUNS` runs.
+
+    From a fixed cost model (estimator, planner, steps, M), never a timing and never the
+    number of workers, so a command always splits the same way (and can be resumed).
+    """
     name = planner or scenario.planner.name
     per_step = ESTIMATOR_SECONDS.get(scenario.estimator.kind, 2.5e-4)
     per_step += PLANNER_SECONDS.get(name, 2.5e-4)

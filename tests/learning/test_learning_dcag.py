@@ -155,3 +155,10 @@ def test_registry_builds_the_dcag_planner():
 
     pl = make_planner("dcag")
     assert isinstance(pl, DCAGPlanner) and pl.centralized is False
+
+
+def test_string_options_from_the_command_line():
+    pl = DCAGPlanner(safety="false", threads="2", check="true")
+    assert pl.safety is False and pl.threads == 2 and pl.check is True
+    with pytest.raises(ValueError, match="safety"):
+        DCAGPlanner(safety="maybe")

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..core._validate import positive_int
 from ..core.angles import wrap_pi
 from ..dynamics.kinematics import candidate_headings
 from .base import Planner, PlanningContext, SwarmView
@@ -116,6 +117,18 @@ def safety_filter(
     return out
 
 
+def _flag(name: str, value) -> bool:
+    """A boolean option, also from its command-line string form."""
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    text = str(value).strip().lower()
+    if text in ("1", "true", "yes", "on"):
+        return True
+    if text in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"`{name}` must be true or false, got {value!r}")
+
+
 class DCAGPlanner(Planner):
     """Distributed learned planner (``centralized = False``: no central decision delay).
 
@@ -131,6 +144,9 @@ class DCAGPlanner(Planner):
         onnxruntime threads.
     check : bool
         Refuse a model made for another envelope (turn limit, ranges, step; default true).
+
+    Options also accept their string forms (``"false"``, ``"2"``), as given by
+    ``aoaswarm simulate --planner-option KEY=VALUE``.
     """
 
     name = "dcag"
@@ -150,9 +166,11 @@ class DCAGPlanner(Planner):
             )
         self._given = model
         self._policy = model
-        self.safety = bool(safety)
-        self.threads = int(threads)
-        self.check = bool(check)
+        self.safety = _flag("safety", safety)
+        if isinstance(threads, str) and threads.strip().isdigit():
+            threads = int(threads)
+        self.threads = positive_int("threads", threads)
+        self.check = _flag("check", check)
         self._checked: tuple | None = None
 
     def __repr__(self) -> str:

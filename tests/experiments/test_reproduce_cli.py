@@ -130,3 +130,25 @@ def test_ctrl_c_keeps_the_finished_figures(tmp_path):
     assert (out / "fig3.png").is_file() and (out / "fig3.nc").is_file()
     page = (out / "report.html").read_text()
     assert "interrupted" in page and "id='fig3'" in page
+
+
+def test_report_shows_failed_and_pending_tasks(tmp_path):
+    from aoaswarm.experiments.report import render
+
+    manifest = {
+        "settings": settings_for("tiny").to_json(),
+        "started": "now",
+        "seconds": 12.5,
+        "interrupted": True,
+        "complete": False,
+        "pending": ["fig14"],
+        "tasks": [{"key": "fig13", "status": "failed", "error": "boom <b>", "traceback": "tb"}],
+        "records": [],
+        "parameters": [],
+        "errata": {},
+        "versions": {"numpy": "x"},
+        "machine": {"cpu": "cpu", "cores": 2},
+    }
+    page = render(manifest, tmp_path)
+    assert "fig13 failed:</b> boom &lt;b&gt;" in page
+    assert "Not done: fig14" in page and "12.5 s" in page

@@ -35,11 +35,11 @@ PROFILES: dict[str, dict] = {
         "timing_repeats": 20,
         "efficiency_runs": 2000,
         "map_points": 161,
-        "solver_states": 500,
+        "solver_states": 30,
         "improved_generations": 1000,
     },
     "quick": {
-        "runs": 100,
+        "runs": 50,
         "steps": None,
         "dataset_samples": 2000,
         "checkpoints": (0, 100, 1000),
@@ -47,7 +47,7 @@ PROFILES: dict[str, dict] = {
         "timing_repeats": 7,
         "efficiency_runs": 500,
         "map_points": 101,
-        "solver_states": 100,
+        "solver_states": 8,
         "improved_generations": 300,
     },
     "tiny": {
@@ -59,7 +59,7 @@ PROFILES: dict[str, dict] = {
         "timing_repeats": 2,
         "efficiency_runs": 40,
         "map_points": 21,
-        "solver_states": 6,
+        "solver_states": 2,
         "improved_generations": 3,
         "optimizer": "cmaes",
     },
@@ -98,7 +98,7 @@ class Settings:
     """
 
     profile: str = "quick"
-    runs: int = 100
+    runs: int = 50
     steps: int | None = None
     seed: int = 2019
     workers: int = 1
@@ -110,7 +110,7 @@ class Settings:
     timing_repeats: int = 7
     efficiency_runs: int = 500
     map_points: int = 101
-    solver_states: int = 100
+    solver_states: int = 8
     improved_generations: int = 300
     overrides: tuple[tuple[str, object], ...] = ()
     only: tuple[str, ...] | None = None
@@ -262,19 +262,18 @@ class Run:
 
     # -- scenarios and simulations -----------------------------------------------------------
     def scenario(self, name: str, **changes):
-        """Preset ``name`` with this run's runs/steps/seed and ``--set`` overrides."""
+        """Preset ``name`` with this run's runs/steps/seed and ``--set`` overrides (the
+        parameter table records this), then a figure's own ``changes`` (e.g. fewer runs)."""
         from ..sim import preset
 
         s = self.settings
-        sc = preset(name)
         upd = dict(s.overrides)
         upd.update({"runs": s.runs, "seed": s.seed})
         if s.steps is not None:
             upd["steps"] = s.steps
-        upd.update(changes)
-        sc = sc.with_updates(upd)
+        sc = preset(name).with_updates(upd)
         self.used_scenarios.setdefault(name, sc)
-        return sc
+        return sc.with_updates(changes) if changes else sc
 
     def simulate(self, scenario, planner: str, options: dict | None = None, *, label: str = ""):
         """Closed-loop Monte Carlo of ``scenario`` with a planner given by name (cached).

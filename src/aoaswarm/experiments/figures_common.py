@@ -129,13 +129,6 @@ def median_error(result) -> np.ndarray:
     return np.median(np.hypot(e[..., 0], e[..., 1]), axis=0)
 
 
-def tail_mean(values, frac: float = 0.25) -> float:
-    """Mean of the last ``frac`` of a curve."""
-    v = np.asarray(values, dtype=float)
-    n = max(1, round(frac * v.size))
-    return float(np.mean(v[-n:]))
-
-
 def paths_csv(run, name: str, result, runs_shown, *, header=None) -> str:
     """CSV of the UAV paths and estimates of the shown runs (one row per run, step, UAV)."""
     rows = {
@@ -166,3 +159,11 @@ def final_errors(result) -> np.ndarray:
 def median_run(result) -> int:
     """Position (in ``result``) of the run with the median final error: a typical run."""
     return int(np.argsort(final_errors(result), kind="stable")[(result.runs - 1) // 2])
+
+
+def geo_mean(values) -> float:
+    """Geometric mean of a positive curve (the time average of its log; RMSE curves span
+    decades, so this weighs every step alike)."""
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v) & (v > 0)]
+    return float(np.exp(np.mean(np.log(v)))) if v.size else float("nan")

@@ -317,6 +317,8 @@ def fig10(run) -> list[Record]:
         for a, ax in enumerate(axes[1]):
             ax.set_title(f"UAV {a + 1}: improved mode, {imp[1].optimizer}")
         runs.append(("improved mode", *imp))
+    for ax in axes.ravel():
+        ax.set_xlim(left=0.0)  # generations are >= 0 (symlog axis)
     img = save_png(run, fig, "fig10.png")
     keys = ("generation", "uav", "train_deg", "test_deg", "train_paper_deg", "test_paper_deg")
     rows = {k: [] for k in ("mode", "optimizer", *keys)}
@@ -408,7 +410,8 @@ def fig11(run) -> list[Record]:
     from ..plots.sim import plot_paths
 
     res, cfg = training(run, 2, paper=True)
-    sc = run.scenario("paper-2uav")
+    # the panels show paths of one typical run: half the Monte Carlo runs suffice
+    sc = run.scenario("paper-2uav", runs=max(4, run.settings.runs // 2))
     panels = [(g, checkpoint(run, 2, g), f"{g} generations") for g in cfg.checkpoints]
     bundled = bundled_model_path(2)
     if len(panels) < 4 and bundled is not None:
@@ -433,10 +436,10 @@ def fig11(run) -> list[Record]:
         phi = np.rad2deg(sim.subtended[:, 0])
         dev = _history_at(res.history, g, "test", "paper_deg")[0] if g is not None else None
         paper_txt = {
-            0: "no ability to optimize the headings",
-            100: "begins to learn to adjust",
-            1000: "the UAVs follow the target",
-        }.get(g, "mean deviation below 1 deg; accuracy keeps improving")
+            "a": "initial randomization: no ability to optimize the headings",
+            "b": "100 iterations: begins to learn to adjust the headings",
+            "c": "1000 iterations: the UAVs follow the target",
+        }.get(letter, "10000 iterations: mean deviation below 1 deg, accuracy keeps improving")
         claims = [
             Claim(
                 "behaviour",

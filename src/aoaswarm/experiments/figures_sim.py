@@ -15,12 +15,12 @@ from .figures_common import (
     figure,
     first_step,
     fmt,
+    geo_mean,
     median_error,
     median_run,
     paths_csv,
     rmse_curves,
     save_png,
-    tail_mean,
     write_csv,
 )
 from .figures_learning import dcag_model
@@ -157,6 +157,7 @@ def fig12(run) -> list[Record]:
     near = np.abs(phi - 90.0) <= 5.0
     k90 = int(np.argmax(near)) + 1 if near.any() else None
     k90s = first_step(near)
+    stays = f"and stays from step {k90s}" if k90s else "not to the end"
     med = median_error(dc)
     k_half = int(np.argmax(med <= 0.5 * med[0])) + 1 if np.any(med <= 0.5 * med[0]) else None
     recs.append(
@@ -171,8 +172,7 @@ def fig12(run) -> list[Record]:
                 Claim(
                     "phi_12 reaches pi/2",
                     "after about 80 steps",
-                    f"within 5 deg of 90 deg at "
-                    f"step {k90 if k90 else 'never'} (and stays from step {k90s or 'never'}); "
+                    f"within 5 deg of 90 deg at step {k90 if k90 else 'never'} ({stays}); "
                     f"final {fmt(phi[-1])} deg",
                     verdict(k90 is not None and 40 <= k90 <= 160, partly=k90 is not None),
                     [k90, k90s],
@@ -221,8 +221,8 @@ def fig12(run) -> list[Record]:
     img, data = _rmse_panel(
         run, {label: dc, "straight": st}, "fig12d", f"(d) RMSE over {dc.runs} runs, 2 UAVs"
     )
-    t_dc, t_st = tail_mean(dc.rmse), tail_mean(st.rmse)
-    m_dc, m_st = tail_mean(median_error(dc)), tail_mean(median_error(st))
+    t_dc, t_st = geo_mean(dc.rmse), geo_mean(st.rmse)
+    m_dc, m_st = geo_mean(median_error(dc)), geo_mean(median_error(st))
     recs.append(
         Record(
             key="fig12d",
@@ -235,9 +235,9 @@ def fig12(run) -> list[Record]:
                 Claim(
                     "optimized paths reduce the error; straight line large and uncertain",
                     "DCAG below straight line",
-                    f"RMSE over the last quarter {fmt(t_dc)} m vs "
+                    f"RMSE (geometric mean over the steps) {fmt(t_dc)} m vs "
                     f"{fmt(t_st)} m ({fmt(t_st / t_dc)} x); median error {fmt(m_dc)} m vs "
-                    f"{fmt(m_st)} m",
+                    f"{fmt(m_st)} m; final RMSE {fmt(dc.final_rmse)} m vs {fmt(st.final_rmse)} m",
                     verdict(t_dc < t_st and m_dc < m_st, partly=m_dc < m_st),
                     [t_dc, t_st, m_dc, m_st],
                 ),
@@ -310,8 +310,8 @@ def fig14(run) -> list[Record]:
         "fig14b",
         f"(b) RMSE with and without wind, {dw.runs} runs",
     )
-    tw, tn = tail_mean(dw.rmse), tail_mean(d0.rmse)
-    mw, mn = tail_mean(median_error(dw)), tail_mean(median_error(d0))
+    tw, tn = geo_mean(dw.rmse), geo_mean(d0.rmse)
+    mw, mn = geo_mean(median_error(dw)), geo_mean(median_error(d0))
     ratio = mw / mn
     recs.append(
         Record(
@@ -325,8 +325,8 @@ def fig14(run) -> list[Record]:
                 Claim(
                     "error with disturbance",
                     "slightly higher than without",
-                    f"last-quarter RMSE {fmt(tw)} m vs {fmt(tn)} m; median error {fmt(mw)} m vs "
-                    f"{fmt(mn)} m ({fmt(ratio)} x)",
+                    f"RMSE (geometric mean over the steps) {fmt(tw)} m vs {fmt(tn)} m; median "
+                    f"error {fmt(mw)} m vs {fmt(mn)} m ({fmt(ratio)} x)",
                     verdict(1.0 <= ratio <= 2.0, partly=ratio > 2.0),
                     [tw, tn, mw, mn],
                 )
@@ -347,9 +347,9 @@ def objective(run) -> list[Record]:
         "extra_objective",
         f"CRTO objective, 3 UAVs, {inst.runs} runs",
     )
-    ti, ta = tail_mean(inst.rmse), tail_mean(acc.rmse)
+    ti, ta = geo_mean(inst.rmse), geo_mean(acc.rmse)
     bi, ba = float(inst.crlb_bound[-1]), float(acc.crlb_bound[-1])
-    mi, ma = tail_mean(median_error(inst)), tail_mean(median_error(acc))
+    mi, ma = geo_mean(median_error(inst)), geo_mean(median_error(acc))
     return [
         Record(
             key="objective",
@@ -369,7 +369,7 @@ def objective(run) -> list[Record]:
                     [bi, ba],
                 ),
                 Claim(
-                    "last-quarter RMSE (median error)",
+                    "RMSE, geometric mean over the steps (median error)",
                     "-",
                     f"instantaneous {fmt(ti)} m "
                     f"({fmt(mi)} m), accumulated {fmt(ta)} m ({fmt(ma)} m)",

@@ -8,7 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from .figures_base import Claim, Record, verdict
-from .figures_common import fmt, median_error, tail_mean
+from .figures_common import fmt, geo_mean, median_error
 from .figures_learning import dcag_model
 from .figures_sim import _CAP13, CRTO_DELAY_S, _paths_panel, _ranges, _rmse_panel, _sim_params
 
@@ -103,8 +103,8 @@ def fig13(run) -> list[Record]:
         )
     res = {label: dc, "CRTO": cr, f"CRTO {CRTO_DELAY_S:g} s delay": crd, "straight": st}
     img, data = _rmse_panel(run, res, "fig13c", f"(c) RMSE over {dc.runs} runs, 3 UAVs")
-    tails = {k: tail_mean(v.rmse) for k, v in res.items()}
-    meds = {k: tail_mean(median_error(v)) for k, v in res.items()}
+    tails = {k: geo_mean(v.rmse) for k, v in res.items()}
+    meds = {k: geo_mean(median_error(v)) for k, v in res.items()}
     txt = "; ".join(f"{k} {fmt(tails[k])} m (median {fmt(meds[k])} m)" for k in res)
     recs.append(
         Record(
@@ -118,7 +118,7 @@ def fig13(run) -> list[Record]:
                 Claim(
                     "DCAG lower RMSE than CRTO",
                     "DCAG < CRTO < straight line",
-                    "last-quarter RMSE: " + txt,
+                    "RMSE, geometric mean over the steps: " + txt,
                     verdict(tails[label] < tails["CRTO"], partly=tails[label] < tails["straight"]),
                     tails,
                 ),

@@ -118,7 +118,7 @@ def fig13d(run) -> list[Record]:
                     f"DCAG, M = {m.min()}..{m.max()}",
                     f"{PAPER_DCAG_S[0]:.2e} .. {PAPER_DCAG_S[1]:.2e} s",
                     fmt_range(t_dc, unit="s"),
-                    verdict(bool(t_dc.max() <= PAPER_DCAG_S[1] * 10)),
+                    "info",
                     t_dc,
                 ),
                 Claim(

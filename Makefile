@@ -19,7 +19,7 @@ $(VENV)/.test-installed: $(BIN)/activate pyproject.toml constraints.txt
 	touch $@ $(VENV)/.demo-installed
 
 demo: $(VENV)/.demo-installed
-	$(BIN)/aoaswarm demo --out out
+	$(BIN)/aoaswarm reproduce --quick --out out
 
 lint: $(VENV)/.test-installed
 	$(BIN)/ruff check .

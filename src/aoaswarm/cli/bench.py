@@ -23,6 +23,11 @@ def register(subparsers) -> None:
     )
     p.add_argument("names", nargs="+", choices=names, metavar="NAME", help=", ".join(names))
     p.add_argument("--quick", action="store_true", help="small sizes (a smoke test)")
+    p.add_argument(
+        "--uavs",
+        metavar="RANGE",
+        help="swarm sizes for the benchmarks that sweep M (crto, dcag), e.g. 2..8 or 2,3,8",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -39,10 +44,15 @@ def run(args) -> int:
     from ..experiments.bench import BENCHMARKS, run_benchmarks
 
     names = list(BENCHMARKS) if "all" in args.names else list(dict.fromkeys(args.names))
+    if args.uavs:
+        from ..planners.crto.bench import parse_uavs
+
+        parse_uavs(args.uavs)  # fail before any benchmark runs
     results = {}
     for name in names:
         sys.stderr.write(f"bench {name}{' (quick)' if args.quick else ''} ...\n")
-        results.update(run_benchmarks([name], quick=args.quick))
+        options = {"uavs": args.uavs} if args.uavs else None
+        results.update(run_benchmarks([name], quick=args.quick, options=options))
     if args.json:
         emit_json(results)
         return 0

@@ -12,6 +12,7 @@ keeps its benchmark in its own module and registers it here with one line.
 from __future__ import annotations
 
 import importlib
+import inspect
 import os
 import time
 
@@ -49,14 +50,25 @@ def resolve(name: str):
     return getattr(importlib.import_module(module), func)
 
 
-def run_benchmarks(names, *, quick: bool = False) -> dict:
-    """Run the named benchmarks (``"all"`` expands to every registered one), in order."""
+def accepts(name: str, option: str) -> bool:
+    """Whether the benchmark registered under ``name`` takes the keyword ``option``."""
+    return option in inspect.signature(resolve(name)).parameters
+
+
+def run_benchmarks(names, *, quick: bool = False, options: dict | None = None) -> dict:
+    """Run the named benchmarks (``"all"`` expands to every registered one), in order.
+
+    ``options`` (e.g. ``{"uavs": "2..8"}``) are passed to the benchmarks that accept them.
+    """
     names = list(names)
     if "all" in names:
         names = list(BENCHMARKS)
     results = {}
     for name in dict.fromkeys(names):
-        kwargs = QUICK.get(name, {}) if quick else {}
+        kwargs = dict(QUICK.get(name, {})) if quick else {}
+        for key, value in (options or {}).items():
+            if accepts(name, key):
+                kwargs[key] = value
         results[name] = resolve(name)(**kwargs)
     return results
 

@@ -80,11 +80,14 @@ def test_a_changed_parameter_changes_the_report(tmp_path):
     runs = {}
     for name, extra in (("base", []), ("snr40", ["--set", "noise.snr0=40"])):
         out = tmp_path / name
-        proc = cli("reproduce", "--tiny", "--only", "crlb_map,objective", "--out", out,
-                   "--quiet", *extra)  # fmt: skip
+        proc = cli(
+            "reproduce", "--tiny", "--only", "crlb_map,objective", "--out", out, "--quiet", *extra
+        )
         assert proc.returncode == 0, proc.stderr
-        runs[name] = (json.loads((out / "manifest.json").read_text()),
-                      (out / "report.html").read_text())  # fmt: skip
+        runs[name] = (
+            json.loads((out / "manifest.json").read_text()),
+            (out / "report.html").read_text(),
+        )
     (m0, page0), (m1, page1) = runs["base"], runs["snr40"]
     p0 = {p["field"]: p for p in m0["parameters"]}
     p1 = {p["field"]: p for p in m1["parameters"]}
@@ -108,10 +111,21 @@ def test_a_changed_parameter_changes_the_report(tmp_path):
 def test_ctrl_c_keeps_the_finished_figures(tmp_path):
     out = tmp_path / "int"
     proc = subprocess.Popen(
-        [sys.executable, "-m", "aoaswarm.cli.main", "reproduce", "--tiny", "--out", str(out),
-         "--only", "fig3,efficiency,crlb_map,solvers"],
-        stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
-    )  # fmt: skip
+        [
+            sys.executable,
+            "-m",
+            "aoaswarm.cli.main",
+            "reproduce",
+            "--tiny",
+            "--out",
+            str(out),
+            "--only",
+            "fig3,efficiency,crlb_map,solvers",
+        ],
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+    )
     end = time.monotonic() + 120
     seen = ""
     while time.monotonic() < end:
@@ -152,3 +166,17 @@ def test_report_shows_failed_and_pending_tasks(tmp_path):
     page = render(manifest, tmp_path)
     assert "fig13 failed:</b> boom &lt;b&gt;" in page
     assert "Not done: fig14" in page and "12.5 s" in page
+
+
+@pytest.mark.slow
+def test_fig10_without_torch_keeps_the_paper_mode(tmp_path, monkeypatch):
+    """``make demo`` installs no [train] extra: the Adam row is skipped, the rest is drawn."""
+    import aoaswarm.experiments.figures_learning as fl
+    from aoaswarm.experiments.reproduce import reproduce
+
+    monkeypatch.setattr(fl, "torch_available", lambda: False)
+    m = reproduce(settings_for("tiny", optimizer="adam", only=("fig10",)), tmp_path, progress=False)
+    assert [t["status"] for t in m["tasks"]] == ["done"]
+    rec = m["records"][0]
+    assert all(c["what"].startswith("paper mode") for c in rec["claims"])
+    assert any("needs torch" in n for n in rec["notes"])

@@ -89,6 +89,10 @@ def test_report_is_self_contained_and_shows_every_measured_value(tiny_run):
     assert params["noise.snr0"]["source"] == "ours"
     assert params["noise.a"]["source"] == "paper"
     assert params["wind.scale_length"]["source"] == "ours"
+    assert params["noise.samples"]["source"] == "ours" and params["noise.samples"]["value"] == "50"
+    assert params["constraints.c_high"]["source"] == "ours"
+    # the Monte Carlo size of this run, marked as reduced from the paper's 1000
+    assert params["runs"]["value"] == "4" and "preset: 1000" in params["runs"]["source"]
     # errata with their numerical checks, versions and run time
     assert "Errata" in page and manifest["errata"]["1"]["eq13_over_detJ"] == pytest.approx(4.0)
     assert f"{manifest['seconds']:.1f} s" in page
@@ -109,3 +113,24 @@ def test_report_opens_in_headless_chromium(tiny_run, chromium):
     assert shot.shape[0] >= 600 and shot.shape[1] >= 800
     # not blank: real contrast and many grey levels (text, tables, figures)
     assert shot.std() > 10 and np.unique(shot).size > 50
+
+
+@pytest.mark.slow
+def test_workers_give_the_serial_numbers(tiny_run, tmp_path):
+    """``--workers 2`` (a local Dask cluster, chunks of runs) reproduces the serial run."""
+    import json
+
+    from conftest import cli
+
+    pytest.importorskip("distributed")
+    _, serial, _, _ = tiny_run
+    proc = cli(
+        "reproduce", "--tiny", "--only", "objective", "--workers", "2", "--out", tmp_path, "--quiet"
+    )
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    par = json.loads((tmp_path / "manifest.json").read_text())
+
+    def values(m):
+        return [c["value"] for r in m["records"] if r["key"] == "objective" for c in r["claims"]]
+
+    assert values(par) == values(serial)

@@ -39,7 +39,7 @@ PROFILES: dict[str, dict] = {
         "improved_generations": 1000,
     },
     "quick": {
-        "runs": 50,
+        "runs": 100,
         "steps": None,
         "dataset_samples": 2000,
         "checkpoints": (0, 100, 1000),
@@ -98,7 +98,7 @@ class Settings:
     """
 
     profile: str = "quick"
-    runs: int = 50
+    runs: int = 100
     steps: int | None = None
     seed: int = 2019
     workers: int = 1

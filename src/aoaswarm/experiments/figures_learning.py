@@ -86,7 +86,10 @@ def dataset(run, m: int, *, paper: bool = False):
 def torch_available() -> bool:
     from importlib.util import find_spec
 
-    return find_spec("torch") is not None
+    try:
+        return find_spec("torch") is not None
+    except (ImportError, ValueError):  # a broken or blocked installation
+        return False
 
 
 def training(run, m: int, *, paper: bool = False):

@@ -100,12 +100,36 @@ def _fields(model, prefix=""):
             yield key, value, info.description
 
 
+#: origin of the scenario fields whose documentation carries no "(paper)"/"(ours)" mark
+#: (DESIGN sections 3, 6, 7; the values themselves are always read from the scenarios)
+FALLBACK_SOURCE = {
+    "swarm.start": "paper",
+    "swarm.headings_deg": "paper",
+    "emitter.position": "paper",
+    "emitter.motion": "paper",
+    "noise.model": "paper",
+    "noise.samples": "ours",
+    "noise.variance_term": "paper",
+    "constraints.r_low": "paper",
+    "constraints.r_high": "paper",
+    "constraints.c_low": "paper",
+    "estimator.kind": "paper",
+    "estimator.prior": "ours",
+    "comms.latency_steps": "ours",
+    "comms.loss_prob": "ours",
+    "comms.range_limited": "ours",
+    "seed": "ours",
+}
+
+
 def parameter_rows(scenarios: dict) -> list[dict]:
     """Rows ``{field, value, source, description}`` of the scenarios used (name -> Scenario).
 
-    ``source`` is ``"paper"`` or ``"ours"`` from the field's documented origin (the scenario
-    models mark each default), ``"ours (--set)"`` where this run changed a preset value.
-    Fields whose value differs between the scenarios list each scenario's value.
+    ``source``: ``"paper"`` or ``"ours"``, from the field's documented origin (the scenario
+    models mark their defaults; :data:`FALLBACK_SOURCE` for unmarked ones); ``"changed by
+    --set"`` where this run overrode a preset value; ``"this run (preset: X)"`` for the Monte
+    Carlo size and seed when they differ from the preset's. Fields whose value differs
+    between the scenarios list each scenario's value.
     """
     from ..sim import preset
 
@@ -116,19 +140,20 @@ def parameter_rows(scenarios: dict) -> list[dict]:
             if key.startswith("planner.") or key == "name":
                 continue
             text = json.dumps(value) if isinstance(value, tuple | list | dict) else str(value)
+            src = _source(desc) or FALLBACK_SOURCE.get(key, "")
             row = rows.setdefault(
                 key,
                 {
                     "field": key,
                     "values": {},
-                    "source": _source(desc),
+                    "source": src,
                     "description": desc or "",
-                    "changed": False,
+                    "changed": None,
                 },
             )
             row["values"][name] = text
-            if key not in ("runs", "steps", "seed") and base.get(key) != value:
-                row["changed"] = True
+            if base.get(key) != value:
+                row["changed"] = (base.get(key),)
     out = []
     for row in rows.values():
         vals = row.pop("values")
@@ -136,8 +161,12 @@ def parameter_rows(scenarios: dict) -> list[dict]:
         row["value"] = (
             uniq[0] if len(uniq) == 1 else "; ".join(f"{k}: {v}" for k, v in vals.items())
         )
-        if row.pop("changed"):
-            row["source"] = "changed by --set"
+        was = row.pop("changed")
+        if was is not None:
+            if row["field"] in ("runs", "steps", "seed"):
+                row["source"] = f"this run (preset: {was[0]}, {row['source'] or '-'})"
+            else:
+                row["source"] = "changed by --set"
         out.append(row)
     return out
 
@@ -256,6 +285,19 @@ def render(manifest: dict, out) -> str:
         f"cores). Claims: {counts['agrees']} agree, {counts['partly']} partly, "
         f"{counts['differs']} differ, {counts['info']} for information.</p>"
     )
+    from .reproduce import PROFILES
+
+    full = {k: list(v) if isinstance(v, tuple) else v for k, v in PROFILES["full"].items()}
+    reduced = [
+        f"{k} = {json.dumps(s[k])} (full: {json.dumps(v)})"
+        for k, v in full.items()
+        if k in s and s[k] != v
+    ]
+    if reduced:
+        body.append(
+            f"<p class='small'>What this {_e(s['profile'])} run reduces against the full "
+            f"reproduction: {_e('; '.join(reduced))}.</p>"
+        )
     if manifest.get("interrupted") or not manifest.get("complete", True):
         pend = ", ".join(manifest.get("pending", []))
         body.append(

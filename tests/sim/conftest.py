@@ -10,7 +10,7 @@ matplotlib.use("Agg")
 def small2():
     from aoaswarm.sim import preset
 
-    # the fast EKF (the presets use the paper's ML, whose cost grows with the history)
+    # the presets' EKF (with the scatter of the samples), pinned here
     return preset("paper-2uav").with_updates(
         {"runs": 6, "steps": 12, "seed": 11, "estimator.kind": "ekf"}
     )

@@ -55,9 +55,9 @@ def test_lost_bearings_are_missing_from_the_update(monkeypatch, small3, distribu
     masks = []
     orig = estimation.LoopEstimator.update
 
-    def spy(self, sensors, bearings, mask=None):
+    def spy(self, sensors, bearings, mask=None, scatter=None):
         masks.append(np.ones(bearings.shape, bool) if mask is None else mask.copy())
-        return orig(self, sensors, bearings, mask)
+        return orig(self, sensors, bearings, mask, scatter)
 
     monkeypatch.setattr(estimation.LoopEstimator, "update", spy)
     sc = small3.with_updates(

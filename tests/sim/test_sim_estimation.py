@@ -33,10 +33,14 @@ def test_ml_with_lost_bearings_solves_the_rest(small3):
     x1, _ = est.update(s2, z2, mask)
     S, Z = np.concatenate([s, s2], 1), np.concatenate([z, z2], 1)
     keep = np.array([True] * 5 + [False])
-    ref = estimators.ml(S[1, keep], Z[1, keep], noise=sc.noise_model(), samples=50, x0=x0[1])
-    np.testing.assert_allclose(x1[1], ref.x, rtol=1e-10)
-    full = estimators.ml(S[0], Z[0], noise=sc.noise_model(), samples=50, x0=x0[0])
-    np.testing.assert_allclose(x1[0], full.x, rtol=1e-10)
+    kw = {"noise": sc.noise_model(), "samples": 50, "tol": est.ml_tol, "max_iter": est.ml_max_iter}
+    ref = estimators.ml(S[1, keep], Z[1, keep], x0=x0[1], **kw)
+    full = estimators.ml(S[0], Z[0], x0=x0[0], **kw)
+    # both stop within tol standard deviations of the optimum; sums over a masked and a
+    # subset array round differently, so allow 2 tol sd (largest sd) between them
+    for x, r in ((x1[1], ref), (x1[0], full)):
+        sd = np.sqrt(np.linalg.eigvalsh(r.cov)[-1])
+        assert np.hypot(*(x - r.x)) <= 2 * est.ml_tol * sd + 1e-9
     assert np.hypot(*x1[1]) < 500.0  # and it is a sensible estimate of the origin
 
 

@@ -22,7 +22,8 @@ def test_presets_have_the_paper_numbers():
         assert (c.r_low, c.r_high, c.c_low) == (1000.0, 20000.0, 200.0)
         assert sc.emitter.position == (0.0, 0.0) and sc.emitter.motion == "static"
         assert sc.runs == 1000
-        assert sc.estimator.kind == "ml"  # the paper's estimator (sec. IV)
+        # ours, chosen by measurement (BENCHMARKS.md): the EKF with the scatter of the samples
+        assert sc.estimator.kind == "ekf" and sc.estimator.scatter
     assert not sc3.wind.enabled and scw.wind.enabled
     w = scw.wind_model()
     assert (w.mean, w.gain) == (20.0, 10.0)

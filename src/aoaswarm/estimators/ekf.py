@@ -21,6 +21,14 @@ PLKF (pseudo-linear KF): the linear pseudo-measurement of :mod:`.pseudolinear`,
 :math:`R = \hat r_i^2\sigma^2(\hat r_i)/N`. It needs no linearization about the estimate but
 inherits the PLE's bias (:math:`H` is correlated with the pseudo-noise).
 
+Scatter (optional, both filters): the scatter :math:`S_i` of a bearing's ``N`` samples is
+:math:`\sigma^2(r_i)\chi^2_{N-1}`, so :math:`\log S_i = \log\sigma^2(r_i) + \epsilon`,
+:math:`E\epsilon = \psi(\tfrac{N-1}2) + \log 2`, :math:`\mathrm{Var}\,\epsilon =
+\psi'(\tfrac{N-1}2) \approx 2/(N-1)`: a scalar pseudo-measurement of the range with
+:math:`H = (\partial_r\sigma^2/\sigma^2)\,(\Delta x, \Delta y)/r` (0 where the variance does
+not depend on range). Its information :math:`(\partial_r\sigma^2/\sigma^2)^2/\psi' \approx
+(N-1)\,h_i` is the scatter's share of the variance term of the FIM (DESIGN section 4).
+
 Motion: ``static``: :math:`P \leftarrow P + q\,\Delta t\, I` (``process_noise`` q in
 m^2/s; 0 is the paper's fixed emitter). ``cv``: :math:`F = [[I, \Delta t I], [0, I]]`,
 white-noise acceleration :math:`Q = q [[\Delta t^3/3\, I, \Delta t^2/2\, I], [\Delta t^2/2\,
@@ -30,6 +38,7 @@ I, \Delta t\, I]]` (q in m^2/s^3), as Stone Soup's ``ConstantVelocity``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 
@@ -136,9 +145,9 @@ class _KalmanFilter(RecursiveEstimator):
         return KalmanState(x=x, P=P, flags=flags)
 
     def update(
-        self, state: FilterState, sensors, bearings, noise, *, samples=1, mask=None
+        self, state: FilterState, sensors, bearings, noise, *, samples=1, mask=None, scatter=None
     ) -> KalmanState:
-        """Sequential scalar updates with the bearings of one step.
+        r"""Sequential scalar updates with the bearings of one step.
 
         Parameters
         ----------
@@ -154,6 +163,11 @@ class _KalmanFilter(RecursiveEstimator):
             ``N``, samples averaged into each bearing (``R`` is divided by it).
         mask : array_like of bool, shape (B, M), optional
             Bearings received; False skips that sensor's update (lost or delayed message).
+        scatter : array_like, shape (B, M) or (M,), optional
+            Scatter :math:`S_i` of each bearing's ``N`` samples [rad^2]: after the bearings,
+            one scalar update per sensor with the pseudo-measurement :math:`\log S_i`
+            (module docstring, "scatter"); needs ``samples >= 2``. Entries that are 0 or
+            masked are skipped.
 
         Returns
         -------
@@ -168,33 +182,71 @@ class _KalmanFilter(RecursiveEstimator):
         x, P, flags = self._unpack(state)
         B = x.shape[0]
         s, z, m = _check_measurements(sensors, bearings, mask, B)
+        log_s = None
+        if scatter is not None:
+            if n < 2:
+                raise ValueError("`scatter` needs `samples` >= 2 (one sample has no scatter)")
+            log_s, m_s = _check_scatter(scatter, m)
+            c_mean, r_log = _log_chi2_moments(n - 1)
         # batch-last working layout: x (n, B), P (n, n, B) make every slice contiguous
         xt = np.ascontiguousarray(x.T)
         Pt = np.ascontiguousarray(np.moveaxis(P, 0, -1))
         cz, sz = np.cos(z), np.sin(z)
         for j in range(s.shape[1]):
-            xp, xi = xt, xt
-            for _ in range(self._iterations):
-                h0, h1, nu, R, ok = self._linearize(xi, s[:, j], cz[:, j], sz[:, j], noise, n)
-                use = m[:, j] & ok
-                pht = Pt[:, 0] * h0 + Pt[:, 1] * h1  # P H^T, (n, B)
-                S = h0 * pht[0] + h1 * pht[1] + R
-                K = pht * (use / S)
-                if xi is not xp:  # iterated EKF: innovation relinearized about xi
-                    nu = nu - (h0 * (xp[0] - xi[0]) + h1 * (xp[1] - xi[1]))
-                xi = xp + K * nu
-            xt = xi
+            lin = partial(self._linearize, s=s[:, j], cz=cz[:, j], sz=sz[:, j], noise=noise, n=n)
+            xt, Pt, ok = self._scalar_update(xt, Pt, lin, m[:, j])
             flags = flags | np.where(m[:, j] & ~ok, FLAG_ON_SENSOR, 0)
-            # Joseph form (I - K H) P (I - K H)^T + K R K^T, evaluated as the two products
-            # T = (I - K H) P = P - K (P H^T)^T and T (I - K H)^T = T - (T H^T) K^T
-            T = Pt - K[:, None] * pht[None, :]
-            th = T[:, 0] * h0 + T[:, 1] * h1
-            Pt = T - th[:, None] * K[None, :] + (R * K)[:, None] * K[None, :]
-            Pt = 0.5 * (Pt + Pt.transpose(1, 0, 2))
+        if log_s is not None:
+            for j in range(s.shape[1]):
+                lin = partial(
+                    self._linearize_scatter,
+                    s=s[:, j],
+                    log_s=log_s[:, j],
+                    noise=noise,
+                    c_mean=c_mean,
+                    r_log=r_log,
+                )
+                xt, Pt, _ = self._scalar_update(xt, Pt, lin, m_s[:, j])
         x = np.ascontiguousarray(xt.T)
         P = np.ascontiguousarray(np.moveaxis(Pt, -1, 0))
         flags = flags | np.where(_not_pd(P), FLAG_NOT_PD, 0)
         return KalmanState(x=x, P=P, flags=flags)
+
+    def _scalar_update(self, xt, Pt, linearize, m):
+        """One scalar update (``self._iterations`` linearizations), Joseph form.
+
+        ``xt (n, B)``, ``Pt (n, n, B)``; ``linearize(x) -> h0, h1, nu, R, ok`` (position
+        Jacobian, innovation, variance, usable), ``m (B,)`` the rows to update.
+        """
+        xp, xi = xt, xt
+        for _ in range(self._iterations):
+            h0, h1, nu, R, ok = linearize(xi)
+            use = m & ok
+            pht = Pt[:, 0] * h0 + Pt[:, 1] * h1  # P H^T, (n, B)
+            S = h0 * pht[0] + h1 * pht[1] + R
+            K = pht * (use / S)
+            if xi is not xp:  # iterated EKF: innovation relinearized about xi
+                nu = nu - (h0 * (xp[0] - xi[0]) + h1 * (xp[1] - xi[1]))
+            xi = xp + K * nu
+        # Joseph form (I - K H) P (I - K H)^T + K R K^T, evaluated as the two products
+        # T = (I - K H) P = P - K (P H^T)^T and T (I - K H)^T = T - (T H^T) K^T
+        T = Pt - K[:, None] * pht[None, :]
+        th = T[:, 0] * h0 + T[:, 1] * h1
+        Pt = T - th[:, None] * K[None, :] + (R * K)[:, None] * K[None, :]
+        Pt = 0.5 * (Pt + Pt.transpose(1, 0, 2))
+        return xi, Pt, ok
+
+    def _linearize_scatter(self, x, s, log_s, noise, c_mean, r_log):
+        """Scatter pseudo-measurement about ``x (n, B)``: ``log S = log sigma^2(r) + c``."""
+        dx = x[0] - s[:, 0]
+        dy = x[1] - s[:, 1]
+        r2 = dx * dx + dy * dy
+        ok = r2 >= self.min_range * self.min_range
+        r = np.sqrt(np.maximum(r2, self.min_range * self.min_range))
+        var = noise.variance(r)
+        g = noise.dvariance_dr(r) / (var * r)  # d log sigma^2 / dr, over r
+        nu = log_s - (np.log(var) + c_mean)
+        return g * dx, g * dy, nu, np.full(r.shape, r_log), ok
 
     # ------------------------------------------------------------------ internals
     def _unpack(self, state):
@@ -226,6 +278,29 @@ def _not_pd(P):
         return np.zeros(P.shape[0], dtype=bool)
     except np.linalg.LinAlgError:
         return ~(np.linalg.eigvalsh(P)[:, 0] > 0)
+
+
+def _log_chi2_moments(k: int) -> tuple[float, float]:
+    r"""Mean and variance of :math:`\log\chi^2_k`: :math:`\psi(k/2) + \log 2` and
+    :math:`\psi'(k/2)`."""
+    from scipy.special import digamma, polygamma
+
+    return float(digamma(0.5 * k) + np.log(2.0)), float(polygamma(1, 0.5 * k))
+
+
+def _check_scatter(scatter, m):
+    """``log S (B, M)`` (0 where unused) and the mask of usable scatters."""
+    B, M = m.shape
+    a = np.asarray(scatter, dtype=np.float64)
+    if a.ndim == 1:
+        a = a[None]
+    if a.ndim != 2 or a.shape[1] != M or a.shape[0] not in (1, B):
+        raise ValueError(f"`scatter` must have shape ({B}, {M}) or ({M},), got {a.shape}")
+    a = np.broadcast_to(a, (B, M))
+    if not np.all(np.isfinite(a[m])) or np.any(a[m] < 0):
+        raise ValueError("`scatter` must be finite and non-negative where `mask` is True")
+    use = m & (a > 0)
+    return np.log(np.where(use, a, 1.0)), use
 
 
 def _check_measurements(sensors, bearings, mask, B):

@@ -218,11 +218,14 @@ def initial_estimate(
     det_k = Jk[..., 0, 0] * Jk[..., 1, 1] - Jk[..., 0, 1] ** 2
     Ck = inflate * sym(Jk[..., 1, 1] / det_k, -Jk[..., 0, 1] / det_k, Jk[..., 0, 0] / det_k)
     off = pts - x[:, None, :]
+    # (elementwise, not einsum: each run's numbers must not depend on the batch around it)
     for w in (v, u):
-        o = np.einsum("bki,bi->bk", off, w)
-        local = np.einsum("bi,bkij,bj->bk", w, Ck, w)
+        w0, w1 = w[:, 0, None], w[:, 1, None]
+        o = off[..., 0] * w0 + off[..., 1] * w1
+        local = w0 * w0 * Ck[..., 0, 0] + 2.0 * w0 * w1 * Ck[..., 0, 1] + w1 * w1 * Ck[..., 1, 1]
         need = np.where(inside, (np.abs(o) / _Z99) ** 2 + local, 0.0).max(-1)
-        have = np.einsum("bi,bij,bj->b", w, P, w)
+        w0, w1 = w[:, 0], w[:, 1]
+        have = w0 * w0 * P[:, 0, 0] + 2.0 * w0 * w1 * P[:, 0, 1] + w1 * w1 * P[:, 1, 1]
         P = P + np.maximum(need - have, 0.0)[:, None, None] * (w[:, :, None] * w[:, None, :])
 
     if velocity_std is not None:

@@ -68,6 +68,8 @@ _LAMBDA0, _LAMBDA_MIN, _LAMBDA_MAX = 1e-3, 1e-12, 1e16
 _TINY_STEP = 1e-4
 #: longest step, as a fraction of the mean range from the iterate to the sensors
 _STEP_RATIO = 0.5
+#: elements (rows x bearings) evaluated at once (cache blocking, about 256 KiB per array)
+_BLOCK = 1 << 15
 
 
 class _Problem:
@@ -85,42 +87,86 @@ class _Problem:
 
     def _geometry(self, x):
         dx, dy, r2, _ = offsets(x, self.s)
-        return dx, dy, r2, np.sqrt(r2), residuals(self.cz, self.sz, dx, dy)
+        r = np.sqrt(r2)
+        return dx, dy, r2, r, residuals(self.cz, self.sz, dx, dy), self.noise.variance(r)
 
     def linearize(self, x):
         """Cost ``(B,)``, descent right-hand side ``g (B, 2)``, information ``(a, b, c)`` and
-        the weights that the bearing model holds fixed during the step."""
-        dx, dy, r2, r, e = self._geometry(x)
-        var = self.noise.variance(r)  # per sample
-        n = self.n
-        w = self._use(n / var)  # inverse variance of the mean bearing
-        jx, jy = -dy / r2, dx / r2  # gradient of phi
-        a = (w * jx * jx).sum(-1)
-        b = (w * jx * jy).sum(-1)
-        c = (w * jy * jy).sum(-1)
-        gx = (w * e * jx).sum(-1)
-        gy = (w * e * jy).sum(-1)
-        if self.model == "bearing":
-            return (w * e * e).sum(-1), (gx, gy), (a, b, c), w
-        rho = self.noise.dvariance_dr(r) / var  # d log sigma^2 / dr
-        q = n * e * e + self.scatter
-        cost = self._use(0.5 * q / var + 0.5 * n * np.log(var)).sum(-1)
-        coef = self._use(0.5 * n * rho * (1.0 - q / (n * var)) / r)  # times (dx, dy) = r v
-        gx = gx - (coef * dx).sum(-1)
-        gy = gy - (coef * dy).sum(-1)
-        hv = self._use(0.5 * n * rho * rho / r2)
-        a = a + (hv * dx * dx).sum(-1)
-        b = b + (hv * dx * dy).sum(-1)
-        c = c + (hv * dy * dy).sum(-1)
-        return cost, (gx, gy), (a, b, c), w
+        the weights that the bearing model holds fixed during the step (``"full"``: None)."""
+        return self.linearize_ext(x)[:4]
+
+    def _blocks(self):
+        """Row blocks of about :data:`_BLOCK` elements: the temporaries of one block stay in
+        the CPU cache (twice as fast as whole-batch passes for long histories)."""
+        B, M = self.s.shape[:2]
+        rows = max(1, _BLOCK // max(M, 1))
+        if rows >= B:
+            return None
+        return [slice(i, min(i + rows, B)) for i in range(0, B, rows)]
+
+    def linearize_ext(self, x):
+        """:meth:`linearize` and the mean range from ``x`` to the sensors (>= 1 m)."""
+        blocks = self._blocks()
+        if blocks is None:
+            return self._linearize(x)
+        B = x.shape[0]
+        cost, g, F, mean_r = np.empty(B), np.empty((2, B)), np.empty((3, B)), np.empty(B)
+        w = np.empty(self.s.shape[:2]) if self.model == "bearing" else None
+        for sl in blocks:
+            c_, g_, F_, w_, m_ = self.take(sl)._linearize(x[sl])
+            cost[sl], g[:, sl], F[:, sl], mean_r[sl] = c_, g_, F_, m_
+            if w is not None:
+                w[sl] = w_
+        return cost, (g[0], g[1]), (F[0], F[1], F[2]), w, mean_r
 
     def cost(self, x, w):
-        _, _, _, r, e = self._geometry(x)
+        """Objective ``(B,)`` at ``x``; the bearing model with the weights ``w`` held fixed."""
+        blocks = self._blocks()
+        if blocks is None:
+            return self._cost(x, w)
+        out = np.empty(x.shape[0])
+        for sl in blocks:
+            out[sl] = self.take(sl)._cost(x[sl], None if w is None else w[sl])
+        return out
+
+    def _linearize(self, x):
+        dx, dy, r2, r, e, var = self._geometry(x)
+        n = self.n
+        iv = 1.0 / var
+        w = self._use(n * iv)  # inverse variance of the mean bearing
+        # gradient of phi: (-dy, dx) / r^2; f = w / r^2, fr = w / r^4
+        f = w / r2
+        fe = f * e
+        gx = -(fe * dy).sum(-1)
+        gy = (fe * dx).sum(-1)
+        fr = f / r2
+        dxx, dyy, dxy = dx * dx, dy * dy, dx * dy
+        mean_r = np.maximum(r.mean(-1), 1.0)
         if self.model == "bearing":
+            a = (fr * dyy).sum(-1)
+            b = -(fr * dxy).sum(-1)
+            c = (fr * dxx).sum(-1)
+            return (w * e * e).sum(-1), (gx, gy), (a, b, c), w, mean_r
+        rho = self.noise.dvariance_dr(r) * iv  # d log sigma^2 / dr
+        qiv = (n * e * e + self.scatter) * iv
+        cost = self._use(0.5 * qiv + (0.5 * n) * np.log(var)).sum(-1)
+        coef = self._use((0.5 * n) * rho * (1.0 - qiv / n) / r)  # times (dx, dy) = r v
+        gx = gx - (coef * dx).sum(-1)
+        gy = gy - (coef * dy).sum(-1)
+        hv = self._use((0.5 * n) * rho * rho / r2)
+        a = (fr * dyy + hv * dxx).sum(-1)
+        b = ((hv - fr) * dxy).sum(-1)
+        c = (fr * dxx + hv * dyy).sum(-1)
+        return cost, (gx, gy), (a, b, c), None, mean_r
+
+    def _cost(self, x, w):
+        if self.model == "bearing":
+            dx, dy, _, _ = offsets(x, self.s)
+            e = residuals(self.cz, self.sz, dx, dy)
             return (w * e * e).sum(-1)
-        var = self.noise.variance(r)
+        _, _, _, _, e, var = self._geometry(x)
         q = self.n * e * e + self.scatter
-        return self._use(0.5 * q / var + 0.5 * self.n * np.log(var)).sum(-1)
+        return self._use(0.5 * q / var + (0.5 * self.n) * np.log(var)).sum(-1)
 
     def mean_range(self, x):
         _, _, r2, _ = offsets(x, self.s)
@@ -128,6 +174,15 @@ class _Problem:
 
     def information(self, x):
         return self.linearize(x)[2]
+
+    def take(self, rows) -> _Problem:
+        """The same problem on a subset of the batch rows (index or boolean mask)."""
+        sub = _Problem.__new__(_Problem)
+        sub.noise, sub.n, sub.model = self.noise, self.n, self.model
+        sub.s, sub.cz, sub.sz = self.s[rows], self.cz[rows], self.sz[rows]
+        sub.scatter = None if self.scatter is None else self.scatter[rows]
+        sub.m = None if self.m is None else self.m[rows]
+        return sub
 
 
 def ml(
@@ -293,42 +348,64 @@ def _off_sensors(prob: _Problem, x):
 
 
 def _solve(prob: _Problem, x, max_iter: int, tol: float):
+    """Damped Fisher scoring of every row; only the rows still iterating are evaluated.
+
+    Converged: Newton decrement below ``tol``, or a damped step shorter than ``tol`` (in
+    the Fisher metric) that does not lower the objective -- no move along the damped path
+    longer than ``tol`` standard deviations improves, e.g. at a kink of the objective
+    where the variance model changes slope (``r = r0`` of the range-dependent noise), where
+    the gradient never vanishes. Each row's iterates depend on that row alone.
+    """
     B = x.shape[0]
     x = x.copy()
     start = x.copy()
     lam = np.full(B, _LAMBDA0)
     status = np.full(B, MAX_ITER)
     n_iter = np.zeros(B, dtype=int)
-    active = np.ones(B, dtype=bool)
+    idx = np.arange(B)  # rows still iterating
+    sub = prob
     for _ in range(max_iter + 1):
-        cost, (gx, gy), (a, b, c), w = prob.linearize(x)
+        xs = x[idx]
+        cost, (gx, gy), (a, b, c), w, mean_r = sub.linearize_ext(xs)
         ux, uy, sing = solve_sym(a, b, c, gx, gy)
         dec2 = gx * ux + gy * uy
-        deg = active & sing
-        status[deg] = DEGENERATE
-        done = active & ~sing & (dec2 < tol * tol)
-        status[done] = CONVERGED
-        active &= ~(deg | done)
-        if not active.any() or np.all(n_iter[active] >= max_iter):
+        done = ~sing & (dec2 < tol * tol)
+        status[idx[sing]] = DEGENERATE
+        status[idx[done]] = CONVERGED
+        keep = ~(sing | done) & (n_iter[idx] < max_iter)
+        if not keep.any():
             break
-        # damped step (Marquardt scaling); singular rows are inactive, their step is unused
-        da, dc = a * (1.0 + lam), c * (1.0 + lam)
-        sx, sy, _ = solve_sym(da, b, dc, gx, gy)
-        step = np.stack([sx, sy], axis=-1)
+        if not keep.all():
+            idx, sub, xs = idx[keep], sub.take(keep), xs[keep]
+            cost, gx, gy, a, b, c, dec2, mean_r = (
+                v[keep] for v in (cost, gx, gy, a, b, c, dec2, mean_r)
+            )
+            w = None if w is None else w[keep]
+        # damped step (Marquardt scaling)
+        lr = lam[idx]
+        sx, sy, _ = solve_sym(a * (1.0 + lr), b, c * (1.0 + lr), gx, gy)
         # trust region: no step longer than the mean range from x to the sensors, so a
         # start behind the sensors cannot be thrown towards infinity by one linearization
         length = np.hypot(sx, sy)
-        limit = _STEP_RATIO * prob.mean_range(x)
-        step *= np.minimum(1.0, limit / np.maximum(length, 1e-300))[:, None]
-        xt = x + step
-        ct = prob.cost(xt, w)
+        scale = np.minimum(1.0, _STEP_RATIO * mean_r / np.maximum(length, 1e-300))
+        sx, sy = sx * scale, sy * scale
+        ct = sub.cost(np.stack([xs[:, 0] + sx, xs[:, 1] + sy], axis=-1), w)
         tiny = dec2 < _TINY_STEP * _TINY_STEP
-        accept = active & np.isfinite(ct) & ((ct < cost) | tiny)
-        x[accept] = xt[accept]
-        lam = np.where(
-            accept, np.maximum(lam * 0.1, _LAMBDA_MIN), np.minimum(lam * 10, _LAMBDA_MAX)
+        accept = np.isfinite(ct) & ((ct < cost) | tiny)
+        x[idx[accept], 0] += sx[accept]
+        x[idx[accept], 1] += sy[accept]
+        lam[idx] = np.where(
+            accept, np.maximum(lr * 0.1, _LAMBDA_MIN), np.minimum(lr * 10, _LAMBDA_MAX)
         )
-        n_iter[active] += 1
+        n_iter[idx] += 1
+        # a rejected damped step shorter than tol (Fisher metric): nothing to gain
+        step2 = a * sx * sx + 2.0 * b * sx * sy + c * sy * sy
+        stuck = ~accept & (step2 < tol * tol)
+        if stuck.any():
+            status[idx[stuck]] = CONVERGED
+            idx, sub = idx[~stuck], sub.take(~stuck)
+            if idx.size == 0:
+                break
     bad = ~np.isfinite(x).all(axis=-1)
     if np.any(bad):  # defensive: never hand out NaN
         x[bad] = start[bad]

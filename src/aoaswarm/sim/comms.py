@@ -1,7 +1,8 @@
 r"""Communication model: what each UAV knows of the others (DESIGN section 7, "share").
 
-Every step each UAV ``j`` broadcasts one message: its position, heading, mean bearing (and,
-for the fusion node, the shared emitter estimate). Receiver ``a`` gets the message of
+Every step each UAV ``j`` broadcasts one message: its position, heading, mean bearing (with
+the scatter of its samples, where the estimator uses it) and, for the fusion node, the
+shared emitter estimate. Receiver ``a`` gets the message of
 ``j != a``
 
 - ``latency_steps`` steps after it was sent,
@@ -92,6 +93,7 @@ class Message:
     bearings: np.ndarray  # (B, M) mean bearings
     delivered: np.ndarray  # (B, M, M) receiver a gets sender j
     step: int = 0  # time the message was sent
+    scatter: np.ndarray | None = None  # (B, M) scatter of the samples (when estimators use it)
 
 
 class CommsState:

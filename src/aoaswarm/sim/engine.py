@@ -3,7 +3,9 @@ r"""Closed-loop Monte Carlo engine (DESIGN section 7): measure -> share -> estim
 All ``B`` runs advance together along a batch axis. At each time ``t = 0..K``:
 
 1. **measure**: ``N`` bearings per UAV from the true emitter (paper eqs. 1-2), reduced to
-   their mean (as :func:`aoaswarm.estimators.measure` does);
+   their mean and, where the estimator uses it (``LoopEstimator.uses_scatter``), their
+   scatter :math:`S = \sigma^2 (\sum_k z_k^2 - N\bar z^2)` (as
+   :func:`aoaswarm.estimators.measure` does, from the same normals);
 2. **share**: the comms model (:mod:`aoaswarm.sim.comms`) decides what each UAV receives;
 3. **estimate**: the fusion node's estimator (or each UAV's, ``estimator.distributed``) is
    started (``t = 0``) or predicted over ``T`` and updated;
@@ -166,6 +168,7 @@ class _Shared(NamedTuple):
     local_headings: np.ndarray  # (B, M, M)
     delivered: np.ndarray | None  # (B, M, M) broadcast delivery (None: perfect comms)
     command: np.ndarray | None  # (B, M) command delivery (None: all)
+    scatter: np.ndarray | None = None  # (n, M) scatter of the samples; None = not used
 
 
 class _Loop:
@@ -183,14 +186,20 @@ class _Loop:
         self.n_wind = self.M if self.wind is not None else 0
         self.n_draw = self.M * self.N + self.n_wind + self.comms.n_draws(self.M)
 
-    # one time step's measurement: mean bearings (B, M)
-    def _measure(self, pos, emitter, z):
+    # one time step's measurement: mean bearings (B, M) and, if wanted, the scatter (B, M)
+    def _measure(self, pos, emitter, z, scatter: bool):
         d = emitter[:, None, :2] - pos
         r2 = d[..., 0] ** 2 + d[..., 1] ** 2
         phi = np.arctan2(d[..., 1], d[..., 0])
-        std = np.sqrt(self.noise.variance(np.sqrt(r2)))
-        zbar = z[:, : self.M * self.N].reshape(self.B, self.M, self.N).mean(axis=-1)
-        return np.asarray(wrap_pi(phi + std * zbar))
+        var = self.noise.variance(np.sqrt(r2))
+        zs = z[:, : self.M * self.N].reshape(self.B, self.M, self.N)
+        zbar = zs.mean(axis=-1)
+        mean = np.asarray(wrap_pi(phi + np.sqrt(var) * zbar))
+        if not scatter:
+            return mean, None
+        # S = sigma^2 (sum z^2 - N zbar^2), sigma^2 chi^2_{N-1} (estimators.measure)
+        chi2 = np.maximum((zs * zs).sum(axis=-1) - self.N * zbar * zbar, 0.0)
+        return mean, var * chi2
 
     def _truth_info(self, pos, emitter):
         C, X, Y = fisher.information_sums(
@@ -203,14 +212,16 @@ class _Loop:
         )
         return fisher.fim_from_sums(C, X, Y)
 
-    def _share(self, t, pos, head, mean, z, cstate) -> _Shared:
+    def _share(self, t, pos, head, mean, scatter, z, cstate) -> _Shared:
         """What the estimators and the planner receive at time ``t`` (comms model)."""
         B, M, lead = self.B, self.M, self.comms.leader
         if cstate is None:  # perfect comms: everybody has everything, now
-            s_est, z_est = pos, mean
+            s_est, z_est, q_est = pos, mean, scatter
             if self.distributed:
                 s_est = np.broadcast_to(pos[:, None], (B, M, M, 2)).reshape(B * M, M, 2)
                 z_est = np.broadcast_to(mean[:, None], (B, M, M)).reshape(B * M, M)
+                if scatter is not None:
+                    q_est = np.broadcast_to(scatter[:, None], (B, M, M)).reshape(B * M, M)
             return _Shared(
                 s_est,
                 z_est,
@@ -221,25 +232,30 @@ class _Loop:
                 np.broadcast_to(head[:, None], (B, M, M)),
                 None,
                 None,
+                q_est,
             )
         eye = np.eye(M, dtype=bool)
         zc = z[:, M * self.N + self.n_wind :] if self.comms.loss_prob else None
         ok, cmd_ok = self.comms.delivered(pos, zc)
-        arrived = cstate.exchange(Message(pos, head, mean, ok, t), pos, head)
+        arrived = cstate.exchange(Message(pos, head, mean, ok, t, scatter), pos, head)
         if t == 0:  # the synchronized start exchange
-            got, a_pos, a_z = np.ones((B, M, M), bool), pos, mean
+            got, a_pos, a_z, a_q = np.ones((B, M, M), bool), pos, mean, scatter
         elif arrived is None or arrived.step == 0:  # nothing new (step 0's bearings are used)
-            got, a_pos, a_z = np.broadcast_to(eye, (B, M, M)), pos, mean
+            got, a_pos, a_z, a_q = np.broadcast_to(eye, (B, M, M)), pos, mean, scatter
         else:
             got, a_pos, a_z = arrived.delivered, arrived.positions, arrived.bearings
+            a_q = arrived.scatter
         # receiver a's bearing set: its own (current) and the others' that arrived
         s_all = np.where(eye[None, :, :, None], pos[:, None], a_pos[:, None])
         z_all = np.where(eye[None], mean[:, None], a_z[:, None])
+        q_all = None if scatter is None else np.where(eye[None], scatter[:, None], a_q[:, None])
         if self.distributed:
             s_est, z_est = s_all.reshape(B * M, M, 2), z_all.reshape(B * M, M)
             m_est = got.reshape(B * M, M)
+            q_est = None if q_all is None else q_all.reshape(B * M, M)
         else:
             s_est, z_est, m_est = s_all[:, lead], z_all[:, lead], got[:, lead]
+            q_est = None if q_all is None else q_all[:, lead]
         return _Shared(
             s_est,
             z_est,
@@ -250,6 +266,7 @@ class _Loop:
             cstate.headings,
             ok,
             cmd_ok,
+            q_est,
         )
 
     def run(self, progress: bool) -> SimulationResult:
@@ -304,13 +321,13 @@ class _Loop:
             for t in range(K + 1):
                 z = streams.next()
                 pos, head, emitter = state.positions, state.headings, state.emitter
-                mean = self._measure(pos, emitter, z)
+                mean, scatter = self._measure(pos, emitter, z, est.uses_scatter)
 
                 # -- share ------------------------------------------------------------
-                sh = self._share(t, pos, head, mean, z, cstate)
+                sh = self._share(t, pos, head, mean, scatter, z, cstate)
 
                 # -- estimate ---------------------------------------------------------
-                args = (sh.sensors, sh.bearings, sh.mask)
+                args = (sh.sensors, sh.bearings, sh.mask, sh.scatter)
                 x, P = est.start(*args) if t == 0 else est.update(*args)
                 if self.distributed:
                     x_loc = x.reshape(B, M, dim)

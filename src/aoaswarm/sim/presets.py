@@ -5,13 +5,16 @@ emitter at (0, 0) with F = I, UAVs at (-9600, -5000), (-10000, -5000), (-10000, 
 headings pi/2, v0 = 100 m/s, u_max = 15 deg, 1000 Monte Carlo runs; wind psi = pi/4,
 v_bar = 20 m/s, kappa = 10.
 
-The estimator is the paper's maximum likelihood (sec. IV: "maximum likelihood (ML)
-estimator [4]"), on all bearings so far, started from the first step's bearings. (The generic
-:class:`~aoaswarm.sim.Scenario` default is the cheaper EKF; from the paper's start -- a
-400 m baseline at 11 km -- it diverges to errors of hundreds of km in about a quarter to
-two fifths of the runs, with the straight-line planner and CRTO alike, while the ML estimate
-reaches the CRLB bound. Its cost grows with the history: about 15-25 s per 100 runs x 200
-steps on one core.)
+The estimator (ours; the paper's sec. IV uses "maximum likelihood (ML) estimator [4]") is
+the EKF with the scatter of the N samples (``estimator.kind = "ekf"``, ``estimator.scatter``):
+started by ``estimators.initial_estimate`` with the scatter, and updated every step with
+each bearing and its log-scatter. Chosen by measurement (BENCHMARKS.md, "closed-loop
+estimator choice"; ``python -m aoaswarm.sim.estimator_choice``): from the paper's start --
+a 400 m baseline at 11 km -- it matches the in-loop ML on the whole history (``"ml"``,
+``model="full"``) in final RMSE against the CRLB bound, NEES and divergence (none), at a
+small fraction of its cost, which grows with the history. The EKF on mean bearings alone
+(``estimator.scatter = false``) diverges to errors of hundreds of km in about a quarter of
+the runs, with the straight-line planner and CRTO alike.
 
 Ours (the paper is silent): SNR0 = 10, r0 = 1000 m, T = 1 s, c_h = 20 km, 31 candidate
 headings per UAV, 200 steps, seed 2019, perfect comms (no latency, no loss, range limit c_h),
@@ -30,7 +33,7 @@ _BASE = {
     "noise": {"a": 0.01, "samples": 50},
     "constraints": {"r_low": 1000.0, "r_high": 20000.0, "c_low": 200.0},
     "emitter": {"position": [0.0, 0.0], "motion": "static"},
-    "estimator": {"kind": "ml", "prior": "bearings"},
+    "estimator": {"kind": "ekf", "prior": "bearings", "scatter": True},
     "runs": 1000,
 }
 

@@ -166,7 +166,10 @@ class EstimatorConfig(_Config):
     initializes from the first step's bearings (``estimators.initial_estimate``);
     ``"gaussian"`` uses ``prior_mean`` and the isotropic ``prior_std``. ``distributed``: each
     UAV runs its own estimator on what it receives; otherwise one fusion node (the comms
-    leader) estimates and shares the estimate.
+    leader) estimates and shares the estimate. ``scatter`` (with ``noise.variance_term`` and
+    N >= 2): the estimators also get the scatter of each bearing's N samples, whose
+    range-dependent variance fixes the range (the filter start, the filters' log-scatter
+    update, ML ``model="full"``); see :mod:`aoaswarm.sim.estimation`.
     """
 
     kind: Literal["ekf", "plkf", "ml", "ple", "bc_ple"] = "ekf"
@@ -184,6 +187,11 @@ class EstimatorConfig(_Config):
     )
     distributed: bool = False
     window: int = Field(default=0, ge=0, description="batch estimators: steps used, 0 = all")
+    scatter: bool = Field(
+        default=True,
+        description="use the scatter of the N samples (range information of the variance; "
+        "only with noise.variance_term)",
+    )
 
     @model_validator(mode="after")
     def _check(self):

@@ -234,11 +234,11 @@ def fig12(run) -> list[Record]:
             claims=[
                 Claim(
                     "optimized paths reduce the error; straight line large and uncertain",
-                    "DCAG below straight line",
+                    "DCAG clearly below straight line (agrees: by 20 % or more)",
                     f"RMSE (geometric mean over the steps) {fmt(t_dc)} m vs "
                     f"{fmt(t_st)} m ({fmt(t_st / t_dc)} x); median error {fmt(m_dc)} m vs "
                     f"{fmt(m_st)} m; final RMSE {fmt(dc.final_rmse)} m vs {fmt(st.final_rmse)} m",
-                    verdict(t_dc < t_st and m_dc < m_st, partly=m_dc < m_st),
+                    verdict(t_st >= 1.2 * t_dc, partly=t_st > t_dc),  # 20 % margin: 'clearly'
                     [t_dc, t_st, m_dc, m_st],
                 ),
                 Claim(

@@ -10,7 +10,6 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import subprocess
 import sys
 from pathlib import Path
 
@@ -18,18 +17,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 import _cdp_browser
-
-
-def cli(*args, timeout=600, check=False, env=None):
-    """Run ``aoaswarm ARGS`` in a fresh interpreter; returns the CompletedProcess."""
-    return subprocess.run(
-        [sys.executable, "-m", "aoaswarm.cli.main", *map(str, args)],
-        capture_output=True,
-        text=True,
-        timeout=timeout,
-        check=check,
-        env={**os.environ, "MPLBACKEND": "Agg", **(env or {})},
-    )
+from _reproduce_cli import cli
 
 
 @contextlib.contextmanager

@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from conftest import cli
+from _reproduce_cli import cli
 
 from aoaswarm import RangeDependentNoise
 from aoaswarm.cli.main import main

@@ -120,7 +120,7 @@ def test_workers_give_the_serial_numbers(tiny_run, tmp_path):
     """``--workers 2`` (a local Dask cluster, chunks of runs) reproduces the serial run."""
     import json
 
-    from conftest import cli
+    from _reproduce_cli import cli
 
     pytest.importorskip("distributed")
     _, serial, _, _ = tiny_run

@@ -6,7 +6,8 @@ Per M it times, on this machine, in one run:
   for a single run (features, onnxruntime, decoding, safety filter), median of repeats;
 - ``policy_time_s``: the same without the safety filter;
 - ``decisions_per_s_batched``: UAV decisions per second for a batch of runs (``B * M``
-  decisions per call);
+  decisions per call), the best over batch sizes ``BATCHES`` (``per_batch`` lists each:
+  cache-sized batches are faster per decision than very large ones);
 - ``crto_fast_decision_time_s``: one swarm decision of CRTO's ``fast`` solver (same state);
 - ``labelling_configs_per_s`` (M in ``LABEL_SIZES``): dataset labelling rate of
   :func:`~aoaswarm.learning.dataset.generate_chunk` (CRTO fast, no spot check).
@@ -31,6 +32,7 @@ from .features import full_view
 from .policy import DCAGPolicy, bundled_model_path
 
 SIZES = tuple(range(2, 9))
+BATCHES = (256, 1024, 4096)
 LABEL_SIZES = (2, 3, 8)
 
 
@@ -76,7 +78,7 @@ def _policy_for(m: int, context, tmp: Path) -> tuple[DCAGPolicy, str]:
 def bench_dcag(
     *,
     sizes=SIZES,
-    batch: int = 4096,
+    batches=BATCHES,
     repeats: int = 200,
     label_configs: int = 256,
     quick: bool = False,
@@ -87,7 +89,7 @@ def bench_dcag(
     with small batches and few repeats (a smoke test).
     """
     if quick:
-        sizes, batch, repeats, label_configs = (2, 3, 8), 256, 20, 32
+        sizes, batches, repeats, label_configs = (2, 3, 8), (256,), 20, 32
     from ..planners.crto import optimize_headings
     from ..planners.dcag import DCAGPlanner
 
@@ -100,7 +102,6 @@ def bench_dcag(
             planner = DCAGPlanner(policy)
             planner.reset(batch=1, n_uavs=m, context=context)
             one = _state(1, m, rng)
-            many = _state(batch, m, rng)
             t_one = _median_time(lambda: planner.plan(one, context, rng), repeats)  # noqa: B023
             t_pol = _median_time(
                 lambda: policy.decide(  # noqa: B023
@@ -110,7 +111,11 @@ def bench_dcag(
                 ),
                 repeats,
             )
-            t_many = _median_time(lambda: planner.plan(many, context, rng), 5)  # noqa: B023
+            per_batch = {}
+            for b in batches:
+                many = _state(b, m, rng)
+                t = _median_time(lambda: planner.plan(many, context, rng), 5)  # noqa: B023
+                per_batch[str(b)] = b * m / t
             t_crto = _median_time(
                 lambda: optimize_headings(
                     one.positions,  # noqa: B023
@@ -126,8 +131,9 @@ def bench_dcag(
                 "model": kind,
                 "decision_time_s": t_one,
                 "policy_time_s": t_pol,
-                "decisions_per_s_batched": batch * m / t_many,
-                "batch": batch,
+                "decisions_per_s_batched": max(per_batch.values()),
+                "per_batch": per_batch,
+                "hidden": list(policy.spec.hidden),
                 "crto_fast_decision_time_s": t_crto,
                 "crto_over_dcag": t_crto / t_one,
             }

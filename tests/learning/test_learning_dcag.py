@@ -147,7 +147,8 @@ def test_paper_mode_bundled_models_load():
     for m in (2, 3):
         pl = DCAGPlanner("paper")
         pl.reset(batch=1, n_uavs=m, context=CTX)
-        assert pl.policy.spec.mode == "paper" and pl.policy.spec.hidden == (2 * m,) * m
+        want = (12,) * 4 if m == 2 else (2 * m,) * m  # the paper's 4 x 12 for M = 2, else M x 2M
+        assert pl.policy.spec.mode == "paper" and pl.policy.spec.hidden == want
 
 
 def test_registry_builds_the_dcag_planner():

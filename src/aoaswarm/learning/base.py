@@ -14,7 +14,8 @@ depends only on row ``a``.
 Two modes:
 
 - ``"paper"``: inputs :math:`r_j` and :math:`\phi_j` of every UAV in both angle ranges, self
-  first (the ranges scaled by :math:`R_h`); ``M`` hidden layers of ``2M`` units; outputs the
+  first (the ranges scaled by :math:`R_h`); ``M`` hidden layers of ``2M`` units (4 x 12 for
+  M = 2, the paper's experiment); outputs the
   next heading in both ranges, head ``"dual"``, loss the smaller of the two deviations.
 - ``"improved"``: sin/cos angles in a frame rotated to the UAV's own bearing to the estimate,
   current headings of all UAVs, normalized ranges and proximity indicators; head
@@ -106,13 +107,15 @@ class PolicySpec:
     def from_context(cls, n_uavs: int, context, *, mode: str = "improved", **kw) -> PolicySpec:
         """Spec whose envelope is taken from a :class:`~aoaswarm.planners.base.PlanningContext`.
 
-        ``mode="paper"`` defaults to the paper's architecture (``M`` hidden layers of ``2M``).
+        ``mode="paper"`` defaults to the paper's architecture: the 4 layers of 12 units of its
+        2-UAV experiment (sec. VI-B) for M = 2, its rule of ``M`` hidden layers of ``2M``
+        units (sec. V-B) otherwise.
         """
         c = context.constraints
         n = positive_int("n_uavs", n_uavs)
         if mode == "paper":
             kw.setdefault("head", "dual")
-            kw.setdefault("hidden", (2 * n,) * n)
+            kw.setdefault("hidden", (12,) * 4 if n == 2 else (2 * n,) * n)
         return cls(
             n_uavs=n,
             mode=mode,

@@ -56,6 +56,7 @@ def plot_training_history(
                 ax.axhline(baselines[key][uav], ls=style, color="gray", lw=1, label=names[key])
     if g.max() >= 100:
         ax.set_xscale("symlog", linthresh=1.0)
+    ax.set_xlim(0.0, max(g.max(), 1.0))
     ax.set_xlabel("generation")
     ax.set_ylabel("mean deviation [deg]")
     ax.set_title(f"UAV {uav + 1}")

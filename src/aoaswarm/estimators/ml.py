@@ -33,7 +33,14 @@ is accepted only if it lowers the objective (else :math:`\lambda` grows tenfold)
 step exceeds half the mean range to the sensors (trust region), so a poor start cannot
 diverge; starts within 1 m of a sensor are first moved off it, onto that sensor's measured
 bearing ray. Convergence: Newton decrement :math:`\sqrt{g^TF^{-1}g}` (the undamped step in
-standard deviations) below ``tol``.
+standard deviations) below ``tol``, or a rejected damped step shorter than ``tol`` in the
+Fisher metric: where the optimum lies on a kink of the variance model (a sensor's range
+at ``r0`` of :class:`~aoaswarm.core.noise.RangeDependentNoise`, common once the UAVs circle
+at ``R_l = r0``) the gradient jumps and the decrement never vanishes; the solve then stops
+within about 0.01 standard deviations of the minimum (measured against Nelder-Mead).
+
+Only the rows still iterating are evaluated, in row blocks that fit the CPU cache; each
+row's iterates depend on that row alone (bit-identical in any batch).
 """
 
 from __future__ import annotations
@@ -278,9 +285,7 @@ def ml(
     else:
         x = check_point("x0", x0, batch)
     x = _off_sensors(prob, x)
-    x, status, n_iter = _solve(prob, x, max_iter, tol)
-    a, b, c = prob.information(x)
-    J = sym(a, b, c)
+    x, status, n_iter, J = _solve(prob, x, max_iter, tol)
     cov = covariance(J)
     return EstimateResult(
         x=x.reshape(*batch, 2),
@@ -350,6 +355,9 @@ def _off_sensors(prob: _Problem, x):
 def _solve(prob: _Problem, x, max_iter: int, tol: float):
     """Damped Fisher scoring of every row; only the rows still iterating are evaluated.
 
+    Returns ``x``, ``status``, ``n_iter`` and the Fisher information ``(B, 2, 2)`` at ``x``
+    (from the last linearization where ``x`` has not moved since).
+
     Converged: Newton decrement below ``tol``, or a damped step shorter than ``tol`` (in
     the Fisher metric) that does not lower the objective -- no move along the damped path
     longer than ``tol`` standard deviations improves, e.g. at a kink of the objective
@@ -362,11 +370,15 @@ def _solve(prob: _Problem, x, max_iter: int, tol: float):
     lam = np.full(B, _LAMBDA0)
     status = np.full(B, MAX_ITER)
     n_iter = np.zeros(B, dtype=int)
+    info = np.empty((3, B))  # Fisher information at x, where `fresh`
+    fresh = np.zeros(B, dtype=bool)
     idx = np.arange(B)  # rows still iterating
     sub = prob
     for _ in range(max_iter + 1):
         xs = x[idx]
         cost, (gx, gy), (a, b, c), w, mean_r = sub.linearize_ext(xs)
+        info[:, idx] = a, b, c
+        fresh[idx] = True
         ux, uy, sing = solve_sym(a, b, c, gx, gy)
         dec2 = gx * ux + gy * uy
         done = ~sing & (dec2 < tol * tol)
@@ -394,6 +406,7 @@ def _solve(prob: _Problem, x, max_iter: int, tol: float):
         accept = np.isfinite(ct) & ((ct < cost) | tiny)
         x[idx[accept], 0] += sx[accept]
         x[idx[accept], 1] += sy[accept]
+        fresh[idx[accept]] = False
         lam[idx] = np.where(
             accept, np.maximum(lr * 0.1, _LAMBDA_MIN), np.minimum(lr * 10, _LAMBDA_MAX)
         )
@@ -410,7 +423,11 @@ def _solve(prob: _Problem, x, max_iter: int, tol: float):
     if np.any(bad):  # defensive: never hand out NaN
         x[bad] = start[bad]
         status[bad] = DEGENERATE
-    return x, status, n_iter
+        fresh[bad] = False
+    stale = np.flatnonzero(~fresh)
+    if stale.size:
+        info[:, stale] = prob.take(stale).information(x[stale])
+    return x, status, n_iter, sym(info[0], info[1], info[2])
 
 
 __all__ = ["MODELS", "ml"]

@@ -1,5 +1,5 @@
 """Heading planners: straight line, CRTO (centralized), DCAG (distributed, learned)."""
 
-from .base import PlanningContext, Planner, SwarmView
+from .base import Planner, PlanningContext, SwarmView
 
 __all__ = ["Planner", "PlanningContext", "SwarmView"]

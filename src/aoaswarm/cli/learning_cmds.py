@@ -226,9 +226,7 @@ def run_train(args) -> int:
     if args.resume and not Path(args.resume).is_file():
         raise UsageError(f"--resume: no such checkpoint {args.resume!r}")
     t0 = time.perf_counter()
-    res = train(
-        ds, spec, config, checkpoint_stem=out, resume=args.resume, progress=not args.quiet
-    )
+    res = train(ds, spec, config, checkpoint_stem=out, resume=args.resume, progress=not args.quiet)
     seconds = time.perf_counter() - t0
     from ..learning.export import save_policy
 

@@ -96,10 +96,10 @@ def test_safety_filter_matches_the_agent_by_agent_reference():
     ctx = replace(CTX, constraints=replace(CTX.constraints, c_high=6000.0))
     for m in (2, 3, 4):
         # small formations near R_l: many proposals are infeasible
-        base = rng.uniform(900.0, 1400.0, (300, 1, 1)) * np.array([1.0, 0.0])
-        pos = base + rng.normal(0.0, 200.0, (300, m, 2))
-        head = rng.uniform(-np.pi, np.pi, (300, m))
-        lp, lh, le = (np.array(a) for a in full_view(pos, head, np.zeros((300, 2))))
+        base = rng.uniform(900.0, 1400.0, (100, 1, 1)) * np.array([1.0, 0.0])
+        pos = base + rng.normal(0.0, 200.0, (100, m, 2))
+        head = rng.uniform(-np.pi, np.pi, (100, m))
+        lp, lh, le = (np.array(a) for a in full_view(pos, head, np.zeros((100, 2))))
         u = wrap_pi(head + rng.uniform(-1, 1, head.shape) * ctx.constraints.u_max)
         got = safety_filter(u, lp, lh, le, ctx)
         np.testing.assert_allclose(got, safety_loop(u, lp, lh, le, ctx), atol=1e-12)

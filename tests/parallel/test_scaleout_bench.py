@@ -22,6 +22,7 @@ def test_quick_scaleout_bench_json(capsys):
     (par,) = sim["parallel"]
     assert par["workers"] == 2 and par["identical_to_serial"] is True
     assert par["speedup"] == pytest.approx(sim["serial_s"] / par["wall_s"])
+    assert par["workers_cpu_s"] > 0 and sim["serial_cpu_s"] > 0  # the workers' CPU is counted
     (dpar,) = data["parallel"]
     assert dpar["configs_per_s"] == pytest.approx(data["configs"] / dpar["wall_s"])
     assert data["serial_configs_per_s"] > 0

@@ -7,6 +7,11 @@ Two jobs, each timed serially and on local Dask clusters of 2.. workers in the s
    the fastest serial form); parallel = chunks of runs (:func:`simulate_parallel`) on a
    cluster started beforehand (its start-up is reported separately, and included in
    ``speedup_incl_startup``). The results are checked to be identical.
+
+On a machine shared with other jobs the wall-clock speed-up only shows the share of the cores
+we got, so the CPU time is reported too: the serial process's, and the workers' (all of it,
+their start-up included, measured once the cluster is closed); ``speedup_cpu = serial CPU /
+(workers' CPU / workers)`` is the speed-up on otherwise idle cores when the chunks balance.
 2. **Dataset labelling**: configurations labelled by CRTO-fast per second vs workers
    (:func:`dataset_parallel`, chunks of ``DatasetConfig.chunk_size``).
 
@@ -30,6 +35,15 @@ def _load() -> float | None:
         return float(os.getloadavg()[0])
     except (OSError, AttributeError):  # pragma: no cover - not on POSIX
         return None
+
+
+def _children_cpu() -> float:
+    """CPU seconds of this process's finished children (the local cluster's workers, counted
+    once the cluster has closed them; their start-up included)."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
 
 
 def _identical(a, b) -> bool:
@@ -71,8 +85,9 @@ def bench_scaleout(
     sc = preset("paper-3uav").with_updates(
         {"runs": runs, "steps": steps, "seed": seed, "estimator.kind": "ekf"}
     )
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     serial = run_simulation(sc, planner="crto")
+    serial_cpu = time.process_time() - c0
     sim = {
         "runs": runs,
         "steps": steps,
@@ -81,6 +96,7 @@ def bench_scaleout(
         "estimator": "ekf",
         "chunk_runs": simulation_chunk_runs(sc, "crto"),
         "serial_s": time.perf_counter() - t0,
+        "serial_cpu_s": serial_cpu,
         "parallel": [],
     }
     cfg = DatasetConfig(
@@ -89,28 +105,28 @@ def bench_scaleout(
         seed=seed,
         chunk_size=min(dataset_chunk, dataset_samples),
     )
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     dataset_parallel(cfg, progress=False)
     data_serial = time.perf_counter() - t0
+    data_serial_cpu = time.process_time() - c0
     data = {
         "uavs": dataset_uavs,
         "configs": dataset_samples,
         "chunk_size": cfg.chunk_size,
         "solver": cfg.solver,
         "serial_s": data_serial,
+        "serial_cpu_s": data_serial_cpu,
         "serial_configs_per_s": dataset_samples / data_serial,
         "parallel": [],
     }
     for n in workers:
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), _children_cpu()
         with local_cluster(n) as address:
             startup = time.perf_counter() - t0
             t1 = time.perf_counter()
             par = simulate_parallel(sc, planner="crto", scheduler=address, progress=False)
             wall = time.perf_counter() - t1
-            t1 = time.perf_counter()
-            dataset_parallel(cfg, scheduler=address, progress=False)
-            dwall = time.perf_counter() - t1
+        cpu = _children_cpu() - c0
         sim["parallel"].append(
             {
                 "workers": n,
@@ -118,15 +134,25 @@ def bench_scaleout(
                 "wall_s": wall,
                 "speedup": sim["serial_s"] / wall,
                 "speedup_incl_startup": sim["serial_s"] / (wall + startup),
+                "workers_cpu_s": cpu,
+                "speedup_cpu": sim["serial_cpu_s"] / (cpu / n),
                 "identical_to_serial": _identical(serial, par),
             }
         )
+        c0 = _children_cpu()
+        with local_cluster(n) as address:
+            t1 = time.perf_counter()
+            dataset_parallel(cfg, scheduler=address, progress=False)
+            dwall = time.perf_counter() - t1
+        cpu = _children_cpu() - c0
         data["parallel"].append(
             {
                 "workers": n,
                 "wall_s": dwall,
                 "configs_per_s": dataset_samples / dwall,
                 "speedup": data_serial / dwall,
+                "workers_cpu_s": cpu,
+                "speedup_cpu": data["serial_cpu_s"] / (cpu / n),
             }
         )
     return {

@@ -54,8 +54,22 @@ def run(
 
 
 def _local_cluster(dask, distributed, workers: int, retries: int):
-    """A LocalCluster of ``workers`` single-threaded processes, no dashboard, quiet logs."""
-    with dask.config.set({"distributed.scheduler.allowed-failures": max(retries, 1)}):
+    """A LocalCluster of ``workers`` single-threaded processes, no dashboard, quiet logs.
+
+    Two Dask defaults cost our NumPy-heavy chunks CPU, so they are off in the clusters we
+    start (measured on one chunk of 250 CRTO runs x 60 steps, 2-core VM, 2026-12-13):
+    ``MALLOC_TRIM_THRESHOLD_=65536`` in the workers' environment fixes glibc's mmap threshold,
+    so every large temporary array is mmapped and faulted in afresh (4x the page faults,
+    +30-50 % CPU); the statistical profiler samples the task thread every 10 ms (~+25 %).
+    """
+    environ = dict(dask.config.get("distributed.nanny.pre-spawn-environ", default={}) or {})
+    environ.pop("MALLOC_TRIM_THRESHOLD_", None)
+    config = {
+        "distributed.scheduler.allowed-failures": max(retries, 1),
+        "distributed.nanny.pre-spawn-environ": environ,
+        "distributed.worker.profile.enabled": False,
+    }
+    with dask.config.set(config):
         return distributed.LocalCluster(
             n_workers=workers,
             threads_per_worker=1,

@@ -45,7 +45,7 @@ def dcag_bench(run) -> dict:
         run.log(f"  bench DCAG decisions, M = {list(s.timing_uavs)}")
         return bench_dcag(
             sizes=s.timing_uavs,
-            batch=64 if s.profile == "tiny" else 1024,
+            batches=(64,) if s.profile == "tiny" else (256, 1024),
             repeats=max(3, 10 * s.timing_repeats),
             label_configs=16,
         )

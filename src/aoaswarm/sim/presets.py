@@ -11,10 +11,11 @@ started by ``estimators.initial_estimate`` with the scatter, and updated every s
 each bearing and its log-scatter. Chosen by measurement (BENCHMARKS.md, "closed-loop
 estimator choice"; ``python -m aoaswarm.sim.estimator_choice``): from the paper's start --
 a 400 m baseline at 11 km -- it matches the in-loop ML on the whole history (``"ml"``,
-``model="full"``) in final RMSE against the CRLB bound, NEES and divergence (none), at a
-small fraction of its cost, which grows with the history. The EKF on mean bearings alone
-(``estimator.scatter = false``) diverges to errors of hundreds of km in about a quarter of
-the runs, with the straight-line planner and CRTO alike.
+``model="full"``) in RMSE against the CRLB bound (at step 50 and 200), NEES and
+divergence (none), with 1/5 to 3/5 of the simulation's CPU time (CRTO included; the ML's
+own cost grows with the history). The EKF on mean bearings alone (``estimator.scatter =
+false``) diverges to errors of hundreds of km in 24-40 % of the runs, with the
+straight-line planner and CRTO alike.
 
 Ours (the paper is silent): SNR0 = 10, r0 = 1000 m, T = 1 s, c_h = 20 km, 31 candidate
 headings per UAV, 200 steps, seed 2019, perfect comms (no latency, no loss, range limit c_h),

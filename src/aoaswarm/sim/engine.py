@@ -222,18 +222,9 @@ class _Loop:
                 z_est = np.broadcast_to(mean[:, None], (B, M, M)).reshape(B * M, M)
                 if scatter is not None:
                     q_est = np.broadcast_to(scatter[:, None], (B, M, M)).reshape(B * M, M)
-            return _Shared(
-                s_est,
-                z_est,
-                None,
-                pos,
-                head,
-                np.broadcast_to(pos[:, None], (B, M, M, 2)),
-                np.broadcast_to(head[:, None], (B, M, M)),
-                None,
-                None,
-                q_est,
-            )
+            local = np.broadcast_to(pos[:, None], (B, M, M, 2))
+            local_h = np.broadcast_to(head[:, None], (B, M, M))
+            return _Shared(s_est, z_est, None, pos, head, local, local_h, None, None, q_est)
         eye = np.eye(M, dtype=bool)
         zc = z[:, M * self.N + self.n_wind :] if self.comms.loss_prob else None
         ok, cmd_ok = self.comms.delivered(pos, zc)

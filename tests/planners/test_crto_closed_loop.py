@@ -1,9 +1,11 @@
 """CRTO in the closed loop: the paper's behaviour (its Figs. 12-13 and section IV's delay claim).
 
-The runs use the simulator's batch ML estimator (``estimator.kind = "ml"``, all bearings so
-far). With the default EKF a few runs of the paper's start (400 m baseline at 11 km) diverge
-to errors of hundreds of kilometres whatever the planner, and one such run dominates an RMSE
-over 40 runs; the ML estimator does not. Per-run comparisons are paired (same seed, hence
+The runs use the paper's localization: the batch ML estimator on the mean bearings
+(``estimator.kind = "ml"``, all bearings so far, ``estimator.scatter = False``). Our presets
+also use the scatter of the N samples, whose range-dependent variance makes the range
+observable from a single UAV; with it the straight line, which closes the range fastest, is
+no longer far worse than CRTO (measured: CRTO better in 23 of 40 paired runs), so the paper's
+claim is tested in the paper's setting. Per-run comparisons are paired (same seed, hence
 the same per-run random streams) and use the time-averaged log error, which a single
 outlying step cannot dominate.
 
@@ -34,7 +36,9 @@ STEPS_3 = 160
 
 def _scenario(name: str, runs: int, steps: int):
     return (
-        sim.preset(name).with_updates({"estimator.kind": "ml"}).with_updates(runs=runs, steps=steps)
+        sim.preset(name)
+        .with_updates({"estimator.kind": "ml", "estimator.scatter": False})
+        .with_updates(runs=runs, steps=steps)
     )
 
 

@@ -113,7 +113,8 @@ FALLBACK_SOURCE = {
     "constraints.r_low": "paper",
     "constraints.r_high": "paper",
     "constraints.c_low": "paper",
-    "estimator.kind": "paper",
+    "estimator.kind": "ours",  # EKF with scatter (the paper names ML or pseudo-linear)
+    "estimator.scatter": "ours",
     "estimator.prior": "ours",
     "comms.latency_steps": "ours",
     "comms.loss_prob": "ours",

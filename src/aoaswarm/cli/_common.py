@@ -9,6 +9,8 @@ import sys
 
 import numpy as np
 
+from .._jsonutil import jsonable
+
 
 class UsageError(ValueError):
     """Bad command-line input; printed as one line, exit status 2."""
@@ -49,24 +51,6 @@ def parse_floats(text: str, *, option: str) -> np.ndarray:
     if not np.all(np.isfinite(vals)):
         raise UsageError(f"{option}: values must be finite, got {text!r}")
     return vals
-
-
-def jsonable(obj):
-    """Convert numpy values to JSON types; non-finite floats become ``None``."""
-    if isinstance(obj, dict):
-        return {str(k): jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return jsonable(obj.tolist())
-    if isinstance(obj, np.bool_ | bool):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    return obj
 
 
 def emit_json(obj) -> None:

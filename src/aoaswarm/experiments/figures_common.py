@@ -65,9 +65,9 @@ def _cell(v):
 
 
 def write_json(run, name: str, obj) -> str:
-    from .reproduce import _jsonable
+    from .._jsonutil import jsonable
 
-    run.path(name).write_text(json.dumps(_jsonable(obj), indent=1, allow_nan=False))
+    run.path(name).write_text(json.dumps(jsonable(obj), indent=1, allow_nan=False))
     return name
 
 

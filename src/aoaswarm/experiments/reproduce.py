@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import contextlib
 import json
-import math
 import platform
 import signal
 import time
@@ -27,8 +26,7 @@ import traceback
 from collections.abc import Callable
 from pathlib import Path
 
-import numpy as np
-
+from .._jsonutil import jsonable
 from .figures_base import (
     PROFILES,
     VERDICTS,
@@ -236,27 +234,8 @@ def _manifest(settings, run, records, tasks, keys, started, seconds, interrupted
 
 def _write_manifest(out: Path, manifest: dict) -> None:
     tmp = out / "manifest.json.part"
-    tmp.write_text(json.dumps(_jsonable(manifest), indent=1, allow_nan=False))
+    tmp.write_text(json.dumps(jsonable(manifest), indent=1, allow_nan=False))
     tmp.replace(out / "manifest.json")
-
-
-def _jsonable(obj):
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, np.bool_ | bool):
-        return bool(obj)
-    if isinstance(obj, np.integer):
-        return int(obj)
-    if isinstance(obj, float | np.floating):
-        f = float(obj)
-        return f if math.isfinite(f) else None
-    if isinstance(obj, Path):
-        return str(obj)
-    return obj
 
 
 __all__ = [

@@ -66,9 +66,10 @@ def _indices(m: int):
     return flat.reshape(-1)
 
 
-def _checked(local_positions, local_headings, local_estimates):
+def check_view(local_positions, local_headings, local_estimates):
+    """Validated local views: contiguous float64 ``(B, M, M, 2)``, ``(B, M, M)``, ``(B, M, 2)``."""
     lp = np.ascontiguousarray(local_positions, dtype=np.float64)
-    lh = np.asarray(local_headings, dtype=np.float64)
+    lh = np.ascontiguousarray(local_headings, dtype=np.float64)
     le = np.ascontiguousarray(local_estimates, dtype=np.float64)
     if lp.ndim != 4 or lp.shape[1] != lp.shape[2] or lp.shape[3] != 2:
         raise ValueError(f"`local_positions` must have shape (B, M, M, 2), got {lp.shape}")
@@ -102,23 +103,51 @@ def encode(spec: PolicySpec, local_positions, local_headings, local_estimates) -
     relative angles are products with the conjugate of the reference direction, so the
     whole swarm costs a few dozen array operations whatever ``B`` and ``M`` are.
     """
-    lp, lh, le = _checked(local_positions, local_headings, local_estimates)
+    lp, lh, le = check_view(local_positions, local_headings, local_estimates)
+    return encode_checked(spec, lp, lh, le)
+
+
+@lru_cache(maxsize=64)
+def _improved_gather(m: int) -> np.ndarray:
+    """Flat source index of every improved-mode feature, ``(M * F,)``.
+
+    The source row (per run) is the pair block ``(M, M, 6)`` flattened, followed by the
+    own-only block ``(M, 2)`` (range indicator, wrapped relative heading / pi).
+    """
+    e0 = m * m * 6
+    idx = []
+    for a, row in enumerate(agent_order(m)):
+        s = (a * m + a) * 6
+        idx += [s, e0 + 2 * a, s + 3, s + 4, e0 + 2 * a + 1]
+        for j in row[1:]:
+            idx += range((a * m + j) * 6, (a * m + j) * 6 + 6)
+    out = np.array(idx, dtype=np.intp)
+    out.flags.writeable = False
+    return out
+
+
+def encode_checked(spec: PolicySpec, lp, lh, le, dtype=np.float64) -> np.ndarray:
+    """:func:`encode` for inputs already validated (contiguous float64 of the right shapes).
+
+    ``dtype``: of the returned features (``float32`` for onnxruntime: the same values as
+    casting the float64 features).
+    """
     b, m = lp.shape[:2]
     if m != spec.n_uavs:
         raise ValueError(f"the view has {m} UAVs, the policy is for {spec.n_uavs}")
-    zp = as_complex(lp)  # (B, M, M): agent a's belief of UAV j
-    dz = as_complex(le)[:, :, None] - zp  # estimate minus UAV j
+    zp = lp.view(np.complex128)[..., 0]  # (B, M, M): agent a's belief of UAV j
+    dz = le.view(np.complex128)[..., 0][:, :, None] - zp  # estimate minus UAV j
     r = np.abs(dz)
-    others = _indices(m)
     diag = slice(None, None, m + 1)  # the (a, a) entries of a flattened (M, M) block
     if spec.mode == "paper":
+        others = _indices(m)
         phi = np.angle(dz)
         g = np.empty((b, m, m, 3))
         g[..., 0] = r * (1.0 / spec.r_high)
         g[..., 1] = wrap_pi(phi)
         g[..., 2] = wrap_2pi(phi)
         g = g.reshape(b, m * m, 3)
-        out = np.empty((b, m, 3 * m))
+        out = np.empty((b, m, 3 * m), dtype=dtype)
         out[..., :3] = g[:, diag]
         out[..., 3:] = np.take(g, others, axis=1).reshape(b, m, 3 * (m - 1))
         return out
@@ -133,23 +162,29 @@ def encode(spec: PolicySpec, local_positions, local_headings, local_estimates) -
     prox -= spec.c_low
     np.maximum(prox, 0.0, out=prox)
     prox *= -1.0 / (PROXIMITY_STEPS * spec.step)
-    g = np.empty((b, m, m, 6))
+    n_pair = m * m * 6
+    src = np.empty((b, n_pair + 2 * m))  # pair block (M, M, 6), then own block (M, 2)
+    g = src[:, :n_pair].reshape(b, m, m, 6)
     np.multiply(r, 1.0 / spec.r_high, out=g[..., 0])
     g[..., 1:5] = w.view(np.float64).reshape(b, m, m, 4)  # cos, sin of both relative angles
     np.exp(prox, out=g[..., 5])
-    g = g.reshape(b, m * m, 6)
-    own = g[:, diag]  # (B, M, 6): the self entries
-    out = np.empty((b, m, spec.n_features))
-    out[..., 0] = own[..., 0]
+    own = g.reshape(b, m * m, 6)[:, diag]  # (B, M, 6): the self entries
+    extra = src[:, n_pair:].reshape(b, m, 2)
     r0 = own[..., 0] * spec.r_high - spec.r_low
     np.maximum(r0, 0.0, out=r0)
     r0 *= -1.0 / (PROXIMITY_STEPS * spec.step)
-    np.exp(r0, out=out[..., 1])
-    out[..., 2:4] = own[..., 3:5]
-    np.arctan2(own[..., 4], own[..., 3], out=out[..., 4])
-    out[..., 4] *= 1.0 / np.pi
-    out[..., 5:] = g.take(others, axis=1).reshape(b, m, 6 * (m - 1))
-    return out
+    np.exp(r0, out=extra[..., 0])
+    np.arctan2(own[..., 4], own[..., 3], out=extra[..., 1])
+    extra[..., 1] *= 1.0 / np.pi
+    out = src.take(_improved_gather(m), axis=1).astype(dtype, copy=False)
+    return out.reshape(b, m, spec.n_features)
+
+
+@lru_cache(maxsize=64)
+def _turn_offsets(u_max: float, n_headings: int) -> np.ndarray:
+    t = np.linspace(-u_max, u_max, n_headings)  # = PolicySpec.turn_offsets
+    t.flags.writeable = False
+    return t
 
 
 def decode(spec: PolicySpec, outputs, current) -> np.ndarray:
@@ -163,12 +198,12 @@ def decode(spec: PolicySpec, outputs, current) -> np.ndarray:
     - ``"classes"``: the candidate turn of the largest logit.
     - ``"sincos"``: ``atan2(sin, cos)`` of the turn, clipped to :math:`\pm u_{max}`.
     """
-    o = np.asarray(outputs, dtype=np.float64)
     cur = np.asarray(current, dtype=np.float64)
+    if spec.head == "classes":  # argmax is the same on float32 outputs (exact cast)
+        return wrap_pi(cur + _turn_offsets(spec.u_max, spec.n_headings)[np.argmax(outputs, -1)])
+    o = np.asarray(outputs, dtype=np.float64)
     if spec.head == "dual":
         delta = np.clip(wrap_pi(dual_decode(o) - cur), -spec.u_max, spec.u_max)
-    elif spec.head == "classes":
-        delta = spec.turn_offsets[np.argmax(o, axis=-1)]
     else:
         delta = np.clip(np.arctan2(o[..., 0], o[..., 1]), -spec.u_max, spec.u_max)
     return wrap_pi(cur + delta)
@@ -204,9 +239,11 @@ def own_bearing(local_positions, local_estimates) -> np.ndarray:
 __all__ = [
     "agent_order",
     "as_complex",
+    "check_view",
     "cis",
     "decode",
     "encode",
+    "encode_checked",
     "full_view",
     "own_bearing",
     "targets",

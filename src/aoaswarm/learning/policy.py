@@ -20,7 +20,7 @@ import numpy as np
 
 from .base import PolicySpec
 from .export import read_metadata_props
-from .features import decode, encode
+from .features import check_view, decode, encode_checked
 
 #: bundled model kind -> file name pattern (``aoaswarm/models/``)
 BUNDLED = {"improved": "dcag_m{m}.onnx", "paper": "dcag_paper_m{m}.onnx"}
@@ -118,11 +118,18 @@ class DCAGPolicy:
 
     def decide(self, local_positions, local_headings, local_estimates) -> np.ndarray:
         """Next headings ``(B, M)`` in the turn limit; agent ``a`` reads ``local_*[:, a]`` only."""
-        f = encode(self.spec, local_positions, local_headings, local_estimates)
+        return self.decide_checked(*check_view(local_positions, local_headings, local_estimates))
+
+    def decide_checked(self, lp, lh, le) -> np.ndarray:
+        """:meth:`decide` for views already validated by :func:`~.features.check_view`.
+
+        The features are built in float32 directly and the raw float32 outputs go to
+        :func:`~.features.decode` (the same values as :meth:`decide` always gave).
+        """
+        f = encode_checked(self.spec, lp, lh, le, dtype=np.float32)
         m = self.spec.n_uavs
-        lh = np.asarray(local_headings, dtype=np.float64)
         current = lh.reshape(lh.shape[0], m * m)[:, :: m + 1]  # own headings (diagonal)
-        return decode(self.spec, self.outputs(f), current)
+        return decode(self.spec, self._session.run([self._out], {self._in: f})[0], current)
 
 
 def bundled_policy(n_uavs: int, *, kind: str = "improved", threads: int = 1) -> DCAGPolicy:

@@ -41,6 +41,27 @@ def _offdiag(m: int) -> np.ndarray:
     return mask
 
 
+@lru_cache(maxsize=64)
+def _bounds(m: int, r_low: float, r_high: float, lo: float, hi: float):
+    """Centre and half-width ``(M, M)`` of the feasible distances: the range to the own
+    estimate on the diagonal, the widened anti-collision / narrowed comms band elsewhere."""
+    hi = max(hi, lo)
+    center = np.full((m, m), 0.5 * (lo + hi))
+    half = np.full((m, m), 0.5 * (hi - lo))
+    np.fill_diagonal(center, 0.5 * (r_low + r_high))
+    np.fill_diagonal(half, 0.5 * (r_high - r_low))
+    center.flags.writeable = half.flags.writeable = False
+    return center, half
+
+
+def _cis(angle: np.ndarray) -> np.ndarray:
+    """``cos + i sin`` of a float64 array (see :func:`aoaswarm.learning.features.cis`)."""
+    out = np.empty(angle.shape, dtype=np.complex128)
+    np.cos(angle, out=out.real)
+    np.sin(angle, out=out.imag)
+    return out
+
+
 def _violation(nxt, zest, zq, c, margin, mask):
     """Predicted violation [m] of own next positions ``nxt`` ``(K, A, n)`` (complex).
 
@@ -80,33 +101,39 @@ def safety_filter(
     The proposals are checked first (one evaluation per agent); the candidate set is
     evaluated only for the agents whose proposal is predicted infeasible.
     """
-    from ..learning.features import as_complex, cis
+    from ..learning.features import as_complex
 
     c = context.constraints
-    step = context.speed * context.dt
     zp = as_complex(local_positions)  # (B, M, M)
-    lh = np.asarray(local_headings, dtype=np.float64)
+    lh = np.ascontiguousarray(local_headings, dtype=np.float64)
     zest = as_complex(local_estimates)  # (B, M)
     u = np.asarray(headings, dtype=np.float64)
     b, m = u.shape
-    own = zp.reshape(b, m * m)[:, :: m + 1]  # (B, M): the agents' own positions
-    zq = zp + step * cis(lh)  # (B, M, M): agent a's extrapolation of UAV j
+    step = context.speed * context.dt
     margin = 2.0 * step * math.sin(0.5 * c.u_max)
-    lo, hi = c.c_low + margin, max(c.c_high - margin, c.c_low + margin)
-    offdiag = _offdiag(m)
-    # proposals first: a boolean feasibility check, one evaluation per agent
-    nxt = own + step * cis(u)
-    bad = np.abs(np.abs(nxt - zest) - 0.5 * (c.r_low + c.r_high)) > 0.5 * (c.r_high - c.r_low)
-    if m > 1:
-        dist = np.abs(nxt[:, :, None] - zq)
-        bad |= ((np.abs(dist - 0.5 * (lo + hi)) > 0.5 * (hi - lo)) & offdiag).any(axis=-1)
+    center, half = _bounds(m, c.r_low, c.r_high, c.c_low + margin, c.c_high - margin)
+    own = zp.reshape(b, m * m)[:, :: m + 1]  # (B, M): the agents' own positions
+    # zq[:, a, j]: agent a's extrapolation of UAV j; its diagonal is set to agent a's own
+    # estimate, so that one distance array checks the range (diagonal) and the pair
+    # (off-diagonal) constraints of the proposals together
+    zq = _cis(lh)
+    zq *= step
+    zq += zp
+    zq.reshape(b, m * m)[:, :: m + 1] = zest
+    nxt = _cis(u)
+    nxt *= step
+    nxt += own
+    dist = np.abs(nxt[:, :, None] - zq)
+    dist -= center
+    bad = (np.abs(dist, out=dist) > half).any(axis=-1)
     if not bad.any():
         return u
+    offdiag = _offdiag(m)
     zest, zq = zest[..., None], zq[..., None]
     bi, ai = np.nonzero(bad)
     cur = lh[bi, ai, ai]
     cand = candidate_headings(cur, u_max=c.u_max, n_headings=context.n_headings)  # (K, n)
-    nxt = own[bi, ai][:, None, None] + step * cis(cand)[:, None, :]
+    nxt = own[bi, ai][:, None, None] + step * _cis(cand)[:, None, :]
     mask = offdiag[ai][:, None, :, None]
     v = _violation(nxt, zest[bi, ai][:, None], zq[bi, ai][:, None], c, margin, mask)[:, 0]
     best = v.min(axis=-1, keepdims=True)
@@ -206,9 +233,11 @@ class DCAGPlanner(Planner):
 
     def plan(self, view: SwarmView, context: PlanningContext, rng: np.random.Generator):
         """Next headings ``(B, M)``; agent ``a`` uses ``view.local_*[:, a]`` only."""
+        from ..learning.features import check_view
+
         policy = self._ensure(view.n_uavs, context)
-        lp, lh, le = local_view(view)
-        u = policy.decide(lp, lh, le)
+        lp, lh, le = check_view(*local_view(view))  # validated once for the whole step
+        u = policy.decide_checked(lp, lh, le)
         if self.safety:
             u = safety_filter(u, lp, lh, le, context)
         return u

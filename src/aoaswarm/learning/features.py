@@ -108,22 +108,33 @@ def encode(spec: PolicySpec, local_positions, local_headings, local_estimates) -
 
 
 @lru_cache(maxsize=64)
-def _improved_gather(m: int) -> np.ndarray:
-    """Flat source index of every improved-mode feature, ``(M * F,)``.
+def _improved_layout(m: int):
+    """Gather index ``(M * F,)`` into the per-run source row of :func:`encode_checked`, and
+    the offsets subtracted before the proximity indicators ``(M * M + M,)``.
 
-    The source row (per run) is the pair block ``(M, M, 6)`` flattened, followed by the
-    own-only block ``(M, 2)`` (range indicator, wrapped relative heading / pi).
+    Source row: ``w`` (``M * M`` pairs x [cos, sin of the relative bearing, cos, sin of the
+    relative heading]), ``r / R_h`` (``M * M``), the indicators (``M * M`` pairs, then ``M``
+    own range indicators) and the own wrapped relative heading / pi (``M``).
     """
-    e0 = m * m * 6
+    mm = m * m
+    w0, r0, t0, a0 = 0, 4 * mm, 5 * mm, 6 * mm + m
     idx = []
     for a, row in enumerate(agent_order(m)):
-        s = (a * m + a) * 6
-        idx += [s, e0 + 2 * a, s + 3, s + 4, e0 + 2 * a + 1]
+        s = a * m + a
+        idx += [r0 + s, t0 + mm + a, w0 + 4 * s + 2, w0 + 4 * s + 3, a0 + a]
         for j in row[1:]:
-            idx += range((a * m + j) * 6, (a * m + j) * 6 + 6)
-    out = np.array(idx, dtype=np.intp)
-    out.flags.writeable = False
-    return out
+            q = a * m + j
+            idx += [r0 + q, *range(w0 + 4 * q, w0 + 4 * q + 4), t0 + q]
+    idx = np.array(idx, dtype=np.intp)
+    idx.flags.writeable = False
+    return idx
+
+
+@lru_cache(maxsize=64)
+def _offsets(m: int, c_low: float, r_low: float) -> np.ndarray:
+    off = np.concatenate([np.full(m * m, c_low), np.full(m, r_low)])
+    off.flags.writeable = False
+    return off
 
 
 def encode_checked(spec: PolicySpec, lp, lh, le, dtype=np.float64) -> np.ndarray:
@@ -136,7 +147,7 @@ def encode_checked(spec: PolicySpec, lp, lh, le, dtype=np.float64) -> np.ndarray
     if m != spec.n_uavs:
         raise ValueError(f"the view has {m} UAVs, the policy is for {spec.n_uavs}")
     zp = lp.view(np.complex128)[..., 0]  # (B, M, M): agent a's belief of UAV j
-    dz = le.view(np.complex128)[..., 0][:, :, None] - zp  # estimate minus UAV j
+    dz = le.view(np.complex128) - zp  # estimate (B, M, 1) minus UAV j
     r = np.abs(dz)
     diag = slice(None, None, m + 1)  # the (a, a) entries of a flattened (M, M) block
     if spec.mode == "paper":
@@ -151,33 +162,39 @@ def encode_checked(spec: PolicySpec, lp, lh, le, dtype=np.float64) -> np.ndarray
         out[..., :3] = g[:, diag]
         out[..., 3:] = np.take(g, others, axis=1).reshape(b, m, 3 * (m - 1))
         return out
+    mm = m * m
+    src = np.empty((b, 6 * mm + 2 * m))  # the source row, see _improved_layout
     # w[..., 0] = e^{i phi_j} (unit vector toward the estimate), w[..., 1] = e^{i u_j}
-    w = np.empty((b, m, m, 2), dtype=np.complex128)
+    w = src[:, : 4 * mm].view(np.complex128).reshape(b, m, m, 2)
     np.divide(dz, r, out=w[..., 0])
     np.cos(lh, out=w[..., 1].real)
     np.sin(lh, out=w[..., 1].imag)
-    ref = w[..., 0].reshape(b, m * m)[:, diag].conj()  # e^{-i phi_a}, (B, M)
-    w *= ref[:, :, None, None]  # now relative to the own bearing
-    prox = np.abs(zp - zp.reshape(b, m * m)[:, diag][:, :, None])  # |p_j - p_a|
-    prox -= spec.c_low
-    np.maximum(prox, 0.0, out=prox)
-    prox *= -1.0 / (PROXIMITY_STEPS * spec.step)
-    n_pair = m * m * 6
-    src = np.empty((b, n_pair + 2 * m))  # pair block (M, M, 6), then own block (M, 2)
-    g = src[:, :n_pair].reshape(b, m, m, 6)
-    np.multiply(r, 1.0 / spec.r_high, out=g[..., 0])
-    g[..., 1:5] = w.view(np.float64).reshape(b, m, m, 4)  # cos, sin of both relative angles
-    np.exp(prox, out=g[..., 5])
-    own = g.reshape(b, m * m, 6)[:, diag]  # (B, M, 6): the self entries
-    extra = src[:, n_pair:].reshape(b, m, 2)
-    r0 = own[..., 0] * spec.r_high - spec.r_low
-    np.maximum(r0, 0.0, out=r0)
-    r0 *= -1.0 / (PROXIMITY_STEPS * spec.step)
-    np.exp(r0, out=extra[..., 0])
-    np.arctan2(own[..., 4], own[..., 3], out=extra[..., 1])
-    extra[..., 1] *= 1.0 / np.pi
-    out = src.take(_improved_gather(m), axis=1).astype(dtype, copy=False)
+    w *= w.reshape(b, mm, 2)[:, diag, None, 0, None].conj()  # relative to the own bearing
+    rs = src[:, 4 * mm : 5 * mm]
+    np.multiply(r.reshape(b, mm), 1.0 / spec.r_high, out=rs)
+    # proximity indicators: |p_j - p_a| - c_l for the pairs, r_a - R_l for the own range
+    t = src[:, 5 * mm : 6 * mm + m]
+    np.abs(zp - zp.reshape(b, mm)[:, diag, None], out=t[:, :mm].reshape(b, m, m))
+    np.multiply(rs[:, diag], spec.r_high, out=t[:, mm:])
+    t -= _offsets(m, spec.c_low, spec.r_low)
+    np.maximum(t, 0.0, out=t)
+    t *= -1.0 / (PROXIMITY_STEPS * spec.step)
+    np.exp(t, out=t)
+    wf = src[:, : 4 * mm].reshape(b, mm, 4)[:, diag]  # own (B, M, 4)
+    ang = src[:, 6 * mm + m :]
+    np.arctan2(wf[..., 3], wf[..., 2], out=ang)
+    ang *= 1.0 / np.pi
+    out = src.take(_improved_layout(m), axis=1).astype(dtype, copy=False)
     return out.reshape(b, m, spec.n_features)
+
+
+def _wrap_pi(a: np.ndarray) -> np.ndarray:
+    """:func:`~aoaswarm.core.angles.wrap_pi` of a float64 array (same values, fewer calls)."""
+    w = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+    low = w <= -np.pi
+    if low.any():  # np.mod can return exactly 2*pi for tiny negative arguments
+        w[low] += 2.0 * np.pi
+    return w
 
 
 @lru_cache(maxsize=64)
@@ -200,7 +217,8 @@ def decode(spec: PolicySpec, outputs, current) -> np.ndarray:
     """
     cur = np.asarray(current, dtype=np.float64)
     if spec.head == "classes":  # argmax is the same on float32 outputs (exact cast)
-        return wrap_pi(cur + _turn_offsets(spec.u_max, spec.n_headings)[np.argmax(outputs, -1)])
+        k = np.asarray(outputs).argmax(axis=-1)
+        return _wrap_pi(cur + _turn_offsets(spec.u_max, spec.n_headings)[k])
     o = np.asarray(outputs, dtype=np.float64)
     if spec.head == "dual":
         delta = np.clip(wrap_pi(dual_decode(o) - cur), -spec.u_max, spec.u_max)

@@ -54,6 +54,11 @@ def _bounds(m: int, r_low: float, r_high: float, lo: float, hi: float):
     return center, half
 
 
+def _as_complex(points) -> np.ndarray:
+    """``(..., 2)`` float64 points as complex ``x + iy`` ``(...)``, a view if possible."""
+    return np.ascontiguousarray(points, dtype=np.float64).view(np.complex128)[..., 0]
+
+
 def _cis(angle: np.ndarray) -> np.ndarray:
     """``cos + i sin`` of a float64 array (see :func:`aoaswarm.learning.features.cis`)."""
     out = np.empty(angle.shape, dtype=np.complex128)
@@ -101,33 +106,34 @@ def safety_filter(
     The proposals are checked first (one evaluation per agent); the candidate set is
     evaluated only for the agents whose proposal is predicted infeasible.
     """
-    from ..learning.features import as_complex
-
     c = context.constraints
-    zp = as_complex(local_positions)  # (B, M, M)
+    zp = _as_complex(local_positions)  # (B, M, M)
     lh = np.ascontiguousarray(local_headings, dtype=np.float64)
-    zest = as_complex(local_estimates)  # (B, M)
+    zest = _as_complex(local_estimates)  # (B, M)
     u = np.asarray(headings, dtype=np.float64)
     b, m = u.shape
     step = context.speed * context.dt
     margin = 2.0 * step * math.sin(0.5 * c.u_max)
     center, half = _bounds(m, c.r_low, c.r_high, c.c_low + margin, c.c_high - margin)
     own = zp.reshape(b, m * m)[:, :: m + 1]  # (B, M): the agents' own positions
+    # one cis for all: [:, :M*M] the others' extrapolation steps, [:, M*M:] the proposals'
+    moves = _cis(np.concatenate((lh.reshape(b, m * m), u), axis=1))
+    moves *= step
     # zq[:, a, j]: agent a's extrapolation of UAV j; its diagonal is set to agent a's own
     # estimate, so that one distance array checks the range (diagonal) and the pair
     # (off-diagonal) constraints of the proposals together
-    zq = _cis(lh)
-    zq *= step
-    zq += zp
-    zq.reshape(b, m * m)[:, :: m + 1] = zest
-    nxt = _cis(u)
-    nxt *= step
+    zq = moves[:, : m * m]
+    zq += zp.reshape(b, m * m)
+    zq[:, :: m + 1] = zest
+    zq = zq.reshape(b, m, m)
+    nxt = moves[:, m * m :]
     nxt += own
     dist = np.abs(nxt[:, :, None] - zq)
     dist -= center
-    bad = (np.abs(dist, out=dist) > half).any(axis=-1)
-    if not bad.any():
+    hit = np.abs(dist, out=dist) > half
+    if not hit.any():
         return u
+    bad = hit.any(axis=-1)
     offdiag = _offdiag(m)
     zest, zq = zest[..., None], zq[..., None]
     bi, ai = np.nonzero(bad)

@@ -3,10 +3,12 @@
 Per M it times, on this machine, in one run:
 
 - ``decision_time_s``: one swarm decision of :class:`~aoaswarm.planners.dcag.DCAGPlanner`
-  for a single run (features, onnxruntime, decoding, safety filter), median of repeats;
+  for a single run (features, onnxruntime, decoding, safety filter): the best of 5
+  rounds of the median of ``repeats / 5`` calls;
 - ``policy_time_s``: the same without the safety filter;
 - ``decisions_per_s_batched``: UAV decisions per second for a batch of runs (``B * M``
-  decisions per call), the best over batch sizes ``BATCHES`` (``per_batch`` lists each:
+  decisions per call, best of 5 calls), the best over batch sizes ``BATCHES`` (``per_batch``
+  lists each:
   cache-sized batches are faster per decision than very large ones);
 - ``crto_fast_decision_time_s``: one swarm decision of CRTO's ``fast`` solver (same state);
 - ``labelling_configs_per_s`` (M in ``LABEL_SIZES``): dataset labelling rate of
@@ -55,14 +57,23 @@ def _state(batch: int, m: int, rng: np.random.Generator):
     )
 
 
-def _median_time(fn, repeats: int) -> float:
+def _median_time(fn, repeats: int, rounds: int = 5) -> float:
+    """Best over ``rounds`` of the median of ``repeats / rounds`` timed calls [s].
+
+    The best round filters out the slow phases of a shared machine (other jobs, frequency
+    changes), the median within a round the single slow calls.
+    """
     fn()
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        fn()
-        times.append(time.perf_counter() - t0)
-    return float(np.median(times))
+    per = max(1, repeats // rounds)
+    best = float("inf")
+    for _ in range(rounds if repeats >= rounds else 1):
+        times = []
+        for _ in range(per):
+            t0 = time.perf_counter()
+            fn()
+            times.append(time.perf_counter() - t0)
+        best = min(best, float(np.median(times)))
+    return best
 
 
 def _policy_for(m: int, context, tmp: Path) -> tuple[DCAGPolicy, str]:
@@ -79,7 +90,7 @@ def bench_dcag(
     *,
     sizes=SIZES,
     batches=BATCHES,
-    repeats: int = 200,
+    repeats: int = 1000,
     label_configs: int = 256,
     quick: bool = False,
 ) -> list[dict]:

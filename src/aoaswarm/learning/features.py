@@ -137,11 +137,11 @@ def _offsets(m: int, c_low: float, r_low: float) -> np.ndarray:
     return off
 
 
-def encode_checked(spec: PolicySpec, lp, lh, le, dtype=np.float64) -> np.ndarray:
+def encode_checked(spec: PolicySpec, lp, lh, le, dtype=np.float64, cis_lh=None) -> np.ndarray:
     """:func:`encode` for inputs already validated (contiguous float64 of the right shapes).
 
     ``dtype``: of the returned features (``float32`` for onnxruntime: the same values as
-    casting the float64 features).
+    casting the float64 features). ``cis_lh``: :func:`cis` of ``lh`` if already computed.
     """
     b, m = lp.shape[:2]
     if m != spec.n_uavs:
@@ -167,8 +167,11 @@ def encode_checked(spec: PolicySpec, lp, lh, le, dtype=np.float64) -> np.ndarray
     # w[..., 0] = e^{i phi_j} (unit vector toward the estimate), w[..., 1] = e^{i u_j}
     w = src[:, : 4 * mm].view(np.complex128).reshape(b, m, m, 2)
     np.divide(dz, r, out=w[..., 0])
-    np.cos(lh, out=w[..., 1].real)
-    np.sin(lh, out=w[..., 1].imag)
+    if cis_lh is None:
+        np.cos(lh, out=w[..., 1].real)
+        np.sin(lh, out=w[..., 1].imag)
+    else:
+        w[..., 1] = cis_lh
     w *= w.reshape(b, mm, 2)[:, diag, None, 0, None].conj()  # relative to the own bearing
     rs = src[:, 4 * mm : 5 * mm]
     np.multiply(r.reshape(b, mm), 1.0 / spec.r_high, out=rs)

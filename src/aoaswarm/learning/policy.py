@@ -120,13 +120,14 @@ class DCAGPolicy:
         """Next headings ``(B, M)`` in the turn limit; agent ``a`` reads ``local_*[:, a]`` only."""
         return self.decide_checked(*check_view(local_positions, local_headings, local_estimates))
 
-    def decide_checked(self, lp, lh, le) -> np.ndarray:
+    def decide_checked(self, lp, lh, le, cis_lh=None) -> np.ndarray:
         """:meth:`decide` for views already validated by :func:`~.features.check_view`.
 
         The features are built in float32 directly and the raw float32 outputs go to
         :func:`~.features.decode` (the same values as :meth:`decide` always gave).
+        ``cis_lh``: ``cis(lh)`` if already computed (shared with the safety filter).
         """
-        f = encode_checked(self.spec, lp, lh, le, dtype=np.float32)
+        f = encode_checked(self.spec, lp, lh, le, dtype=np.float32, cis_lh=cis_lh)
         m = self.spec.n_uavs
         current = lh.reshape(lh.shape[0], m * m)[:, :: m + 1]  # own headings (diagonal)
         return decode(self.spec, self._session.run([self._out], {self._in: f})[0], current)

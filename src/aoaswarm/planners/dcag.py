@@ -84,7 +84,13 @@ def _violation(nxt, zest, zq, c, margin, mask):
 
 
 def safety_filter(
-    headings, local_positions, local_headings, local_estimates, context: PlanningContext
+    headings,
+    local_positions,
+    local_headings,
+    local_estimates,
+    context: PlanningContext,
+    *,
+    cis_headings=None,
 ) -> np.ndarray:
     """Make each agent's proposed heading locally feasible (see the module docstring).
 
@@ -96,6 +102,8 @@ def safety_filter(
     local_headings : ndarray, shape (B, M, M)
     local_estimates : ndarray, shape (B, M, 2)
     context : PlanningContext
+    cis_headings : ndarray, shape (B, M, M), optional
+        ``cis(local_headings)`` (complex) if already computed.
 
     Returns
     -------
@@ -116,17 +124,17 @@ def safety_filter(
     margin = 2.0 * step * math.sin(0.5 * c.u_max)
     center, half = _bounds(m, c.r_low, c.r_high, c.c_low + margin, c.c_high - margin)
     own = zp.reshape(b, m * m)[:, :: m + 1]  # (B, M): the agents' own positions
-    # one cis for all: [:, :M*M] the others' extrapolation steps, [:, M*M:] the proposals'
-    moves = _cis(np.concatenate((lh.reshape(b, m * m), u), axis=1))
-    moves *= step
     # zq[:, a, j]: agent a's extrapolation of UAV j; its diagonal is set to agent a's own
     # estimate, so that one distance array checks the range (diagonal) and the pair
     # (off-diagonal) constraints of the proposals together
-    zq = moves[:, : m * m]
+    if cis_headings is None:
+        cis_headings = _cis(lh)
+    zq = cis_headings.reshape(b, m * m) * step
     zq += zp.reshape(b, m * m)
     zq[:, :: m + 1] = zest
     zq = zq.reshape(b, m, m)
-    nxt = moves[:, m * m :]
+    nxt = _cis(u)
+    nxt *= step
     nxt += own
     dist = np.abs(nxt[:, :, None] - zq)
     dist -= center
@@ -243,9 +251,10 @@ class DCAGPlanner(Planner):
 
         policy = self._ensure(view.n_uavs, context)
         lp, lh, le = check_view(*local_view(view))  # validated once for the whole step
-        u = policy.decide_checked(lp, lh, le)
+        eu = _cis(lh)  # e^{i u_j} in every agent's own view: for the features and the filter
+        u = policy.decide_checked(lp, lh, le, cis_lh=eu)
         if self.safety:
-            u = safety_filter(u, lp, lh, le, context)
+            u = safety_filter(u, lp, lh, le, context, cis_headings=eu)
         return u
 
 

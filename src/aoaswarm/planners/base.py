@@ -71,6 +71,18 @@ class PlanningContext:
     n_headings: int = 31
 
 
+def parse_flag(name: str, value) -> bool:
+    """A boolean planner option, also from its command-line string form (``--planner-option``)."""
+    if isinstance(value, bool | np.bool_):
+        return bool(value)
+    text = str(value).strip().lower()
+    if text in ("1", "true", "yes", "on"):
+        return True
+    if text in ("0", "false", "no", "off"):
+        return False
+    raise ValueError(f"`{name}` must be true or false, got {value!r}")
+
+
 class Planner(ABC):
     """Heading planner: one call decides the next headings of every UAV in every run."""
 

@@ -31,7 +31,7 @@ import numpy as np
 from ..core._validate import positive_int
 from ..core.angles import wrap_pi
 from ..dynamics.kinematics import candidate_headings
-from .base import Planner, PlanningContext, SwarmView
+from .base import Planner, PlanningContext, SwarmView, parse_flag
 
 
 @lru_cache(maxsize=64)
@@ -158,18 +158,6 @@ def safety_filter(
     return out
 
 
-def _flag(name: str, value) -> bool:
-    """A boolean option, also from its command-line string form."""
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    text = str(value).strip().lower()
-    if text in ("1", "true", "yes", "on"):
-        return True
-    if text in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(f"`{name}` must be true or false, got {value!r}")
-
-
 class DCAGPlanner(Planner):
     """Distributed learned planner (``centralized = False``: no central decision delay).
 
@@ -207,11 +195,11 @@ class DCAGPlanner(Planner):
             )
         self._given = model
         self._policy = model
-        self.safety = _flag("safety", safety)
+        self.safety = parse_flag("safety", safety)
         if isinstance(threads, str) and threads.strip().isdigit():
             threads = int(threads)
         self.threads = positive_int("threads", threads)
-        self.check = _flag("check", check)
+        self.check = parse_flag("check", check)
         self._checked: tuple | None = None
 
     def __repr__(self) -> str:

@@ -25,7 +25,7 @@ import numpy as np
 
 from ...core import fisher
 from ...core._validate import as_float_array, positive_int, positive_scalar
-from ..base import Planner, PlanningContext, SwarmView
+from ..base import Planner, PlanningContext, SwarmView, parse_flag
 from .base import OBJECTIVES, SOLVERS, HeadingSolution, build_problem
 from .evolutionary import solve_evolutionary
 from .exhaustive import MAX_JOINT, check_joint, solve_exhaustive
@@ -233,17 +233,6 @@ def optimize_headings(
     )
 
 
-def _parse_bool(name: str, value) -> bool:
-    if isinstance(value, bool | np.bool_):
-        return bool(value)
-    text = str(value).strip().lower()
-    if text in ("1", "true", "yes", "on"):
-        return True
-    if text in ("0", "false", "no", "off"):
-        return False
-    raise ValueError(f"`{name}` must be true or false, got {value!r}")
-
-
 class CRTOPlanner(Planner):
     """Centralized real-time optimization planner (paper section IV).
 
@@ -300,7 +289,7 @@ class CRTOPlanner(Planner):
             )
         self.comms_latency_s = positive_scalar("comms_latency_s", comms_latency_s, allow_zero=True)
         self.max_joint = _int("max_joint", max_joint)
-        self.variance_term = _parse_bool("variance_term", variance_term)
+        self.variance_term = parse_flag("variance_term", variance_term)
         for key in solver_options:
             if key not in _SOLVER_OPTIONS[self.solver]:
                 raise ValueError(

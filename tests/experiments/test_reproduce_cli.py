@@ -180,3 +180,26 @@ def test_fig10_without_torch_keeps_the_paper_mode(tmp_path, monkeypatch):
     rec = m["records"][0]
     assert all(c["what"].startswith("paper mode") for c in rec["claims"])
     assert any("needs torch" in n for n in rec["notes"])
+
+
+def test_localization_paper_by_default_and_preset_on_request(tmp_path):
+    """Closed-loop figures use the paper's ML on mean bearings unless asked for the preset's."""
+    from aoaswarm.experiments.figures_base import PAPER_LOCALIZATION, Run
+
+    paper = Run(settings_for("tiny"), tmp_path / "a", progress=False).scenario("paper-2uav")
+    assert (paper.estimator.kind, paper.estimator.scatter) == ("ml", False)
+    assert PAPER_LOCALIZATION == {"estimator.kind": "ml", "estimator.scatter": False}
+    own = Run(settings_for("tiny", localization="preset"), tmp_path / "b", progress=False)
+    sc = own.scenario("paper-2uav")
+    assert (sc.estimator.kind, sc.estimator.scatter) == (
+        preset("paper-2uav").estimator.kind,
+        preset("paper-2uav").estimator.scatter,
+    )
+    with pytest.raises(ValueError, match="localization"):
+        settings_for("tiny", localization="ekf")
+    out = tmp_path / "c"
+    proc = cli("reproduce", "--tiny", "--only", "objective", "--out", out, "--quiet")
+    assert proc.returncode == 0, proc.stderr
+    rows = {p["field"]: p for p in json.loads((out / "manifest.json").read_text())["parameters"]}
+    assert rows["estimator.kind"]["value"] == "ml"
+    assert rows["estimator.kind"]["source"].startswith("paper's localization")

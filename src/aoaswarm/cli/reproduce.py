@@ -61,6 +61,13 @@ def register(subparsers) -> None:
         help="override a scenario field of every closed-loop figure, dotted "
         "(e.g. noise.snr0=20); repeatable",
     )
+    p.add_argument(
+        "--localization",
+        choices=("paper", "preset"),
+        default="paper",
+        help="estimator of the closed-loop figures: the paper's ML on mean bearings (default) "
+        "or the presets' EKF that also uses the scatter of the samples (ours)",
+    )
     p.add_argument("--workers", type=int, default=1, help="worker processes (scale-out)")
     p.add_argument("--scheduler", help="address of a Dask scheduler (scale-out)")
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
@@ -118,6 +125,7 @@ def settings_from_args(args):
         checkpoints=_int_list(args.generations, "--generations") if args.generations else None,
         optimizer=args.optimizer,
         overrides=overrides or None,
+        localization=args.localization,
         only=only,
     )
 

@@ -91,8 +91,15 @@ class Settings:
     optimizer : {"adam", "cmaes"}
         Training of the improved-mode network.
         Training of the main (improved-mode) network of Figs. 10-11.
+    localization : {"paper", "preset"}
+        Estimator of the closed-loop figures. ``"paper"`` (default): the paper's localization,
+        ML on the mean bearings (:data:`PAPER_LOCALIZATION`), under which its planner claims
+        are made. ``"preset"``: the presets' own estimator (our EKF that also uses the scatter
+        of the N samples; with its range information the straight line closes most of its gap
+        to the optimized paths).
     overrides : tuple of (str, value)
-        Scenario fields changed for every closed-loop figure (``--set wind.gain=5``).
+        Scenario fields changed for every closed-loop figure (``--set wind.gain=5``), applied
+        after ``localization``.
     only : tuple of str, optional
         Run only these tasks (keys of :data:`FIGURES`).
     """
@@ -112,6 +119,7 @@ class Settings:
     map_points: int = 101
     solver_states: int = 8
     improved_generations: int = 300
+    localization: str = "paper"
     overrides: tuple[tuple[str, object], ...] = ()
     only: tuple[str, ...] | None = None
 
@@ -131,6 +139,10 @@ class Settings:
             object.__setattr__(self, "steps", positive_int("steps", self.steps))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise ValueError(f"`seed` must be a non-negative integer, got {self.seed!r}")
+        if self.localization not in ("paper", "preset"):
+            raise ValueError(
+                f"`localization` must be 'paper' or 'preset', got {self.localization!r}"
+            )
         if self.optimizer not in ("adam", "cmaes"):
             raise ValueError(f"`optimizer` must be 'adam' or 'cmaes', got {self.optimizer!r}")
         cps = tuple(sorted({int(c) for c in self.checkpoints}))
@@ -161,6 +173,11 @@ class Settings:
         d = asdict(self)
         d["overrides"] = [[k, v] for k, v in self.overrides]
         return d
+
+
+#: scenario fields of the paper's localization (ML on mean bearings, sec. IV: "maximum
+#: likelihood (ML) estimator [4], pseudo-linear estimator [2]"), used by the closed-loop figures
+PAPER_LOCALIZATION = {"estimator.kind": "ml", "estimator.scatter": False}
 
 
 def settings_for(profile: str = "quick", **changes) -> Settings:
@@ -267,7 +284,8 @@ class Run:
         from ..sim import preset
 
         s = self.settings
-        upd = dict(s.overrides)
+        upd = dict(PAPER_LOCALIZATION) if s.localization == "paper" else {}
+        upd.update(s.overrides)
         upd.update({"runs": s.runs, "seed": s.seed})
         if s.steps is not None:
             upd["steps"] = s.steps

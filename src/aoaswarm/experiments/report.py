@@ -123,16 +123,18 @@ FALLBACK_SOURCE = {
 }
 
 
-def parameter_rows(scenarios: dict) -> list[dict]:
+def parameter_rows(scenarios: dict, *, localization: str = "preset") -> list[dict]:
     """Rows ``{field, value, source, description}`` of the scenarios used (name -> Scenario).
 
     ``source``: ``"paper"`` or ``"ours"``, from the field's documented origin (the scenario
     models mark their defaults; :data:`FALLBACK_SOURCE` for unmarked ones); ``"changed by
     --set"`` where this run overrode a preset value; ``"this run (preset: X)"`` for the Monte
-    Carlo size and seed when they differ from the preset's. Fields whose value differs
-    between the scenarios list each scenario's value.
+    Carlo size and seed when they differ from the preset's; ``"paper (localization)"`` for
+    the estimator fields that ``localization="paper"`` set. Fields whose value differs between
+    the scenarios list each scenario's value.
     """
     from ..sim import preset
+    from .figures_base import PAPER_LOCALIZATION
 
     rows: dict[str, dict] = {}
     for name, sc in scenarios.items():
@@ -164,8 +166,11 @@ def parameter_rows(scenarios: dict) -> list[dict]:
         )
         was = row.pop("changed")
         if was is not None:
+            paper_value = PAPER_LOCALIZATION.get(row["field"], was)
             if row["field"] in ("runs", "steps", "seed"):
                 row["source"] = f"this run (preset: {was[0]}, {row['source'] or '-'})"
+            elif localization == "paper" and str(paper_value) == row["value"]:
+                row["source"] = f"paper's localization (preset: {was[0]})"
             else:
                 row["source"] = "changed by --set"
         out.append(row)

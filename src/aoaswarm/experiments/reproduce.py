@@ -225,7 +225,7 @@ def _manifest(settings, run, records, tasks, keys, started, seconds, interrupted
         "tasks": tasks,
         "pending": [k for k in keys if k not in {t["key"] for t in tasks}],
         "records": [r.to_json() for r in records],
-        "parameters": parameter_rows(run.used_scenarios),
+        "parameters": parameter_rows(run.used_scenarios, localization=run.settings.localization),
         "versions": _versions(),
         "machine": _machine(),
         "errata": run._cache.get("errata", {}),

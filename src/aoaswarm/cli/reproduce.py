@@ -1,6 +1,6 @@
 """``aoaswarm reproduce``: every figure and table of the paper, and ``report.html``.
 
-    aoaswarm reproduce --quick --out out          # about 10 minutes on two cores
+    aoaswarm reproduce --quick --out out          # a few minutes on two cores (<= 10)
     aoaswarm reproduce --out full                 # the paper's 1000 Monte Carlo runs
     aoaswarm reproduce --tiny --out t --only fig2,fig12    # test-sized, selected figures
 
@@ -28,7 +28,7 @@ def register(subparsers) -> None:
     size.add_argument(
         "--quick",
         action="store_true",
-        help="about 10 min on 2 cores: 100 runs, small training set, "
+        help="at most 10 min on 2 cores (1.5-4 min measured): 100 runs, small training set, "
         "checkpoints 0/100/1000, bundled models",
     )
     size.add_argument(

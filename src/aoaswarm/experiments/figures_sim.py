@@ -172,8 +172,12 @@ def fig12(run) -> list[Record]:
                 Claim(
                     "phi_12 reaches pi/2",
                     "after about 80 steps",
-                    f"within 5 deg of 90 deg at step {k90 if k90 else 'never'} ({stays}); "
-                    f"final {fmt(phi[-1])} deg",
+                    (
+                        f"within 5 deg of 90 deg at step {k90} ({stays}); "
+                        if k90
+                        else "never within 5 deg of 90 deg; "
+                    )
+                    + f"final {fmt(phi[-1])} deg",
                     verdict(k90 is not None and 40 <= k90 <= 160, partly=k90 is not None),
                     [k90, k90s],
                 ),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import re
 import sys
 
 import numpy as np
@@ -16,11 +17,65 @@ class UsageError(ValueError):
     """Bad command-line input; printed as one line, exit status 2."""
 
 
+#: values such as "-9600,-5000" or "-1.5e3,2" are values, not options
+_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.,eE+-]*$")
+
+
 class Parser(argparse.ArgumentParser):
-    """ArgumentParser whose errors are one line on stderr and exit status 2."""
+    """ArgumentParser whose errors are one line on stderr and exit status 2, and which lets
+    negative coordinates (``--sensors -9600,-5000``) follow an option."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._negative_number_matcher = _NEGATIVE_VALUE
 
     def error(self, message):  # argparse API
         self.exit(2, f"{self.prog}: error: {message}\n")
+
+
+def parse_positive(text: str, option: str, *, integer: bool = False):
+    """Parse a positive number (or integer); errors name ``option``."""
+    try:
+        v = int(text) if integer else float(text)
+    except ValueError:
+        kind = "a positive integer" if integer else "a number"
+        raise UsageError(f"{option}: expected {kind}, got {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise UsageError(f"{option}: must be positive, got {text!r}")
+    return v
+
+
+def add_noise_options(p, *, variance_term: bool = True) -> None:
+    """``--a``, ``--snr0``, ``--r0`` of the paper's noise model (and ``--no-variance-term``)."""
+    g = p.add_argument_group("noise model (paper eq. 2)")
+    g.add_argument("--a", default="0.01", help="path-loss constant a (paper: 0.01)")
+    g.add_argument("--snr0", default="10", help="minimum SNR, linear (our default 10)")
+    g.add_argument("--r0", default="1000", help="range [m] of the variance floor (default 1000)")
+    if variance_term:
+        g.add_argument(
+            "--no-variance-term",
+            action="store_true",
+            help="drop the information carried by the range-dependent variance",
+        )
+
+
+def add_scaleout_options(p, *, resume_help: str | None = None) -> None:
+    """``--workers N`` and ``--scheduler ADDRESS`` (and ``--resume`` where chunks are kept)."""
+    p.add_argument("--workers", type=int, default=1, help="worker processes (scale-out)")
+    p.add_argument("--scheduler", help="address of a Dask scheduler (scale-out)")
+    if resume_help:
+        p.add_argument("--resume", action="store_true", help=resume_help)
+
+
+def noise_from_args(args):
+    """The :class:`~aoaswarm.RangeDependentNoise` of :func:`add_noise_options`' values."""
+    from ..core.noise import RangeDependentNoise
+
+    return RangeDependentNoise(
+        a=parse_positive(args.a, "--a"),
+        snr0=parse_positive(args.snr0, "--snr0"),
+        r0=parse_positive(args.r0, "--r0"),
+    )
 
 
 def parse_point(text: str, *, option: str) -> tuple[float, float]:

@@ -11,56 +11,21 @@ defaults 10 and 1000 m; the paper gives none). Angles print in degrees.
 from __future__ import annotations
 
 import math
-import re
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from ._common import UsageError, emit_json, parse_floats, parse_point, parse_points
-
-# let values such as "-9600,-5000" follow --sensors (argparse would read them as options)
-_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.,eE+-]*$")
-
-
-def _parser(subparsers, name, **kwargs):
-    p = subparsers.add_parser(name, **kwargs)
-    if hasattr(p, "_negative_number_matcher"):
-        p._negative_number_matcher = _NEGATIVE_VALUE
-    return p
-
-
-def _add_noise_options(p) -> None:
-    g = p.add_argument_group("noise model (paper eq. 2)")
-    g.add_argument("--a", default="0.01", help="path-loss constant a (paper: 0.01)")
-    g.add_argument("--snr0", default="10", help="minimum SNR, linear (our default 10)")
-    g.add_argument("--r0", default="1000", help="range [m] of the variance floor (default 1000)")
-    g.add_argument(
-        "--no-variance-term",
-        action="store_true",
-        help="drop the information carried by the range-dependent variance",
-    )
-
-
-def _positive(text: str, option: str, *, integer: bool = False):
-    try:
-        v = int(text) if integer else float(text)
-    except ValueError:
-        kind = "a positive integer" if integer else "a number"
-        raise UsageError(f"{option}: expected {kind}, got {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise UsageError(f"{option}: must be positive, got {text!r}")
-    return v
-
-
-def _noise(args):
-    from ..core.noise import RangeDependentNoise
-
-    return RangeDependentNoise(
-        a=_positive(args.a, "--a"),
-        snr0=_positive(args.snr0, "--snr0"),
-        r0=_positive(args.r0, "--r0"),
-    )
+from ._common import (
+    UsageError,
+    add_noise_options,
+    emit_json,
+    noise_from_args,
+    parse_floats,
+    parse_point,
+    parse_points,
+    parse_positive,
+)
 
 
 def _sensors(args) -> np.ndarray:
@@ -68,8 +33,7 @@ def _sensors(args) -> np.ndarray:
 
 
 def register(subparsers) -> None:
-    p = _parser(
-        subparsers,
+    p = subparsers.add_parser(
         "crlb",
         help="Fisher information and CRLB of one swarm-emitter geometry",
         description="Fisher information matrix, CRLB, tr CRLB (eq. 15) and det FIM of the "
@@ -78,24 +42,22 @@ def register(subparsers) -> None:
     p.add_argument("--sensors", nargs="+", required=True, metavar="X,Y", help="sensors [m]")
     p.add_argument("--emitter", required=True, metavar="X,Y", help="emitter [m]")
     p.add_argument("--samples", default="1", metavar="N", help="samples per sensor (default 1)")
-    _add_noise_options(p)
+    add_noise_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run_crlb)
 
-    p = _parser(
-        subparsers,
+    p = subparsers.add_parser(
         "geometry",
         help="optimal bearings for fixed ranges (paper sec. III)",
         description="Bearings maximising det J for receivers at the given ranges "
         "(phi_1 = 0; each angle is defined modulo 180 deg); det FIM for one sample each.",
     )
     p.add_argument("--ranges", required=True, metavar="R1,R2,...", help="ranges [m]")
-    _add_noise_options(p)
+    add_noise_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run_geometry)
 
-    p = _parser(
-        subparsers,
+    p = subparsers.add_parser(
         "map",
         help="map of sqrt(tr CRLB) over emitter positions (PNG/PDF/SVG)",
         description="Write a map of the position error bound sqrt(tr CRLB) [m] over a grid of "
@@ -111,7 +73,7 @@ def register(subparsers) -> None:
     p.add_argument("--resolution", default="200", metavar="N", help="grid points (default 200)")
     p.add_argument("--samples", default="1", metavar="N", help="samples per sensor (default 1)")
     p.add_argument("--emitter", metavar="X,Y", help="mark an emitter position")
-    _add_noise_options(p)
+    add_noise_options(p)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run_map)
 
@@ -125,14 +87,14 @@ def run_crlb(args) -> int:
 
     sensors = _sensors(args)
     emitter = np.array(parse_point(args.emitter, option="--emitter"))
-    samples = _positive(args.samples, "--samples", integer=True)
+    samples = parse_positive(args.samples, "--samples", integer=True)
     same = np.flatnonzero(np.all(sensors == emitter, axis=-1))
     if same.size:
         raise UsageError(
             f"--emitter: coincides with --sensors entry {int(same[0]) + 1} "
             "(the bearing is undefined)"
         )
-    noise = _noise(args)
+    noise = noise_from_args(args)
     vt = not args.no_variance_term
     J = fisher.fim(sensors, emitter, noise, samples=samples, variance_term=vt)
     P = fisher.crlb_of(J)
@@ -160,7 +122,9 @@ def run_geometry(args) -> int:
     ranges = parse_floats(args.ranges, option="--ranges")
     if np.any(ranges <= 0):
         raise UsageError(f"--ranges: must be positive, got {args.ranges!r}")
-    res = geometry.optimal_angles(ranges, _noise(args), variance_term=not args.no_variance_term)
+    res = geometry.optimal_angles(
+        ranges, noise_from_args(args), variance_term=not args.no_variance_term
+    )
     out = {
         "angles_deg": res.angles_deg,
         "det_fim": res.det,
@@ -201,12 +165,12 @@ def run_map(args) -> int:
             raise UsageError(
                 f"--extent: expected XMIN,XMAX,YMIN,YMAX with min < max, got {args.extent!r}"
             )
-    resolution = _positive(args.resolution, "--resolution", integer=True)
+    resolution = parse_positive(args.resolution, "--resolution", integer=True)
     if resolution < 2 or resolution > 4000:
         raise UsageError(f"--resolution: must be in 2..4000, got {args.resolution!r}")
-    samples = _positive(args.samples, "--samples", integer=True)
+    samples = parse_positive(args.samples, "--samples", integer=True)
     emitter = None if args.emitter is None else parse_point(args.emitter, option="--emitter")
-    noise = _noise(args)
+    noise = noise_from_args(args)
 
     from matplotlib.figure import Figure
 

@@ -17,7 +17,7 @@ import sys
 import time
 from pathlib import Path
 
-from ._common import UsageError, emit_json, parse_floats
+from ._common import UsageError, add_scaleout_options, emit_json, parse_floats
 
 
 def register(subparsers) -> None:
@@ -42,12 +42,8 @@ def register(subparsers) -> None:
         action="store_true",
         help="paper-style labels: best heading over the full circle (for --mode paper)",
     )
-    d.add_argument("--workers", type=int, default=1, help="worker processes (scale-out)")
-    d.add_argument("--scheduler", help="address of a Dask scheduler (scale-out)")
-    d.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue an interrupted run from the finished chunks kept in OUT.chunks/",
+    add_scaleout_options(
+        d, resume_help="continue an interrupted run from the finished chunks kept in OUT.chunks/"
     )
     d.add_argument("--json", action="store_true", help="print one JSON object on stdout")
     d.add_argument("--quiet", action="store_true", help="no progress bar")

@@ -3,15 +3,21 @@
 from __future__ import annotations
 
 import math
-import re
 import sys
 
 import numpy as np
 
-from ._common import UsageError, emit_json, parse_floats, parse_points
+from ._common import (
+    UsageError,
+    add_noise_options,
+    emit_json,
+    noise_from_args,
+    parse_floats,
+    parse_points,
+    parse_positive,
+)
 
 METHODS = ("ple", "bc_ple", "wiv", "ml")
-_NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.,eE+-]*$")
 
 
 def register(subparsers) -> None:
@@ -24,10 +30,6 @@ def register(subparsers) -> None:
             "--bearings-deg. Noise: the paper's range-dependent model (--a, --snr0, --r0)."
         ),
     )
-    # let values such as "-4000,-3000" or "-1.5e3,2" follow --sensors / --bearings
-    # (argparse would otherwise read them as unknown options)
-    if hasattr(p, "_negative_number_matcher"):
-        p._negative_number_matcher = _NEGATIVE_VALUE
     p.add_argument(
         "--sensors", nargs="+", required=True, metavar="X,Y", help="sensor positions [m]"
     )
@@ -35,26 +37,12 @@ def register(subparsers) -> None:
     p.add_argument("--bearings-deg", action="store_true", help="bearings are in degrees")
     p.add_argument("--method", choices=METHODS, default="ml", help="estimator (default ml)")
     p.add_argument("--samples", default="1", metavar="N", help="samples per bearing (default 1)")
-    p.add_argument("--a", default="0.01", help="noise constant a (default 0.01)")
-    p.add_argument("--snr0", default="10", help="SNR0, linear (default 10)")
-    p.add_argument("--r0", default="1000", help="range r0 [m] of the variance floor (default 1000)")
+    add_noise_options(p, variance_term=False)
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
 
-def _positive(text: str, option: str, *, integer: bool = False):
-    try:
-        v = int(text) if integer else float(text)
-    except ValueError:
-        kind = "an integer" if integer else "a number"
-        raise UsageError(f"{option}: expected {kind}, got {text!r}") from None
-    if not math.isfinite(v) or v <= 0:
-        raise UsageError(f"{option}: must be positive, got {text!r}")
-    return v
-
-
 def run(args) -> int:
-    from ..core.noise import RangeDependentNoise
     from ..estimators import bc_ple, ml, ple, wiv
 
     sensors = parse_points(args.sensors, option="--sensors")
@@ -65,12 +53,8 @@ def run(args) -> int:
         )
     if args.bearings_deg:
         bearings = np.deg2rad(bearings)
-    n = _positive(args.samples, "--samples", integer=True)
-    noise = RangeDependentNoise(
-        a=_positive(args.a, "--a"),
-        snr0=_positive(args.snr0, "--snr0"),
-        r0=_positive(args.r0, "--r0"),
-    )
+    n = parse_positive(args.samples, "--samples", integer=True)
+    noise = noise_from_args(args)
     if args.method == "ple":
         res = ple(sensors, bearings, noise=noise, samples=n)
     elif args.method == "bc_ple":

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 
-from ._common import UsageError, emit_json
+from ._common import UsageError, add_scaleout_options, emit_json
 
 
 def register(subparsers) -> None:
@@ -68,8 +68,7 @@ def register(subparsers) -> None:
         help="estimator of the closed-loop figures: the paper's ML on mean bearings (default) "
         "or the presets' EKF that also uses the scatter of the samples (ours)",
     )
-    p.add_argument("--workers", type=int, default=1, help="worker processes (scale-out)")
-    p.add_argument("--scheduler", help="address of a Dask scheduler (scale-out)")
+    add_scaleout_options(p)
     p.add_argument("--quiet", action="store_true", help="no progress on stderr")
     p.add_argument(
         "--json",

@@ -15,7 +15,7 @@ import signal
 import sys
 from pathlib import Path
 
-from ._common import UsageError, emit_json
+from ._common import UsageError, add_scaleout_options, emit_json
 
 DEFAULT_PRESET = "paper-2uav"
 
@@ -58,12 +58,8 @@ def register(subparsers) -> None:
         action="store_true",
         help="print the scenario as TOML (a starting point for your own file) and exit",
     )
-    p.add_argument("--workers", type=int, default=1, help="worker processes (scale-out)")
-    p.add_argument("--scheduler", help="address of a Dask scheduler (scale-out)")
-    p.add_argument(
-        "--resume",
-        action="store_true",
-        help="continue an interrupted chunked run from the chunks kept in OUT/chunks",
+    add_scaleout_options(
+        p, resume_help="continue an interrupted chunked run from the chunks kept in OUT/chunks"
     )
     p.add_argument("--chunk-runs", type=int, help="runs per chunk (default: ~1 s of work each)")
     p.add_argument("--json", action="store_true", help="print one JSON object on stdout")

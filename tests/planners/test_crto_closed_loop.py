@@ -154,3 +154,50 @@ def test_three_uavs_end_near_the_optimal_geometry():
     )
     assert np.all(ratio >= 1.0 - 1e-9)  # the optimum is optimal
     assert np.mean(ratio <= 1.10) >= 0.8, np.quantile(ratio, [0.5, 0.8])
+
+
+def _lag_excursion(T: int, lag_deg: float, radius: float, speed: float):
+    """Radius offsets ``(T,)`` [m] of a half-sine outward excursion that makes a UAV on a
+    circle of ``radius`` fall ``lag_deg`` behind UAVs circling at ``radius``, and the lag
+    reached after each step [deg]. Angular rate on radius R + dR: v / (R + dR)."""
+    # integral of dR dt ~ R^2 lag / v for small dR; the exact lag is computed below
+    amp = radius**2 * np.deg2rad(lag_deg) / speed / (2.0 * T / np.pi)
+    d_r = amp * np.sin(np.pi * (np.arange(T) + 0.5) / T)
+    lag = np.cumsum(speed / radius - speed / (radius + d_r))
+    return d_r, np.rad2deg(lag)
+
+
+def test_rearranging_at_r_low_does_not_pay_within_the_mission():
+    """Why the one-step CRTO keeps the formation it reaches on the R_l circle (see above).
+
+    A typical final formation of the 3-UAV runs, bearings 0 / 75 / 122 deg at R_l (folded
+    angles 75 / 47 / 58 deg, pair deviations 15 / 13 / 2 deg from 60/60/60), has a CRLB trace
+    only ~2.8 % above the optimum. Making UAV 2 lag 15 deg (the only way to change a
+    relative bearing on the circle: the UAVs ahead cannot be overtaken inside R_l) takes an
+    outward excursion; for half-sine excursions of 10 to 60 steps the summed relative trace
+    excess during the manoeuvre is >= 2.4 step-equivalents, so the permanent 2.8 % gain
+    repays it only after >= 85 further steps. The swarm reaches R_l at steps ~130-140 of
+    the 160-step run: under the paper's per-step criterion the rearrangement does not pay
+    within the mission, whatever the planner's horizon.
+    """
+    noise = sim.preset("paper-3uav").planning_context().noise
+    radius, speed = 1000.0, 100.0
+
+    def trace(bearings_deg, radii):
+        a = np.deg2rad(bearings_deg)
+        r = np.asarray(radii, dtype=np.float64)
+        pos = np.stack([r * np.cos(a), r * np.sin(a)], axis=-1)
+        return fisher.trace_crlb(pos, np.zeros(2), noise, samples=50)
+
+    now = trace([0.0, 75.0, 122.0], [radius] * 3)
+    best = trace([0.0, 60.0, 120.0], [radius] * 3)
+    gain = 1.0 - best / now  # relative trace reduction per step once rearranged
+    assert 0.02 < gain < 0.04, gain
+    for T in (10, 20, 30, 60):
+        d_r, lag = _lag_excursion(T, 15.0, radius, speed)
+        assert 11.0 < lag[-1] <= 15.0, (T, lag[-1])
+        cost = sum(
+            trace([0.0, 75.0 - g, 122.0], [radius, radius + d, radius]) / now - 1.0
+            for g, d in zip(lag, d_r, strict=True)
+        )
+        assert cost / gain >= 80.0, (T, cost, cost / gain)

@@ -119,12 +119,14 @@ def test_three_uavs_end_near_the_optimal_geometry():
     [deg]: exhaustive solver (20 runs) identical to fast; n_headings = 61: 14.0 / 9.8 /
     17.7; 400 steps: 12.7 / 8.4 / 14.9; criterion det: 11.2 / 17.2 / 8.0; objective
     accumulated: 36.4 / 25.5 / 24.0 (it complements past geometry, not the instantaneous
-    optimum); the preset EKF-with-scatter estimator: 15.6 / 5.3 / 12.3. A prototype
-    look-ahead (20 runs, J evaluated H steps ahead on constant-turn arcs) reaches at best
-    50 % of runs with all pairs within 15 deg (H = 10) while already breaking R_l in between.
-    The exact optimum is reachable under the constraints (e.g. an outward 360 deg loop at
-    the 382 m minimum turn radius lags a UAV by ~137 deg), but only through a multi-step
-    manoeuvre that no one-step-improving planner takes.
+    optimum); the preset EKF-with-scatter estimator: 15.6 / 5.3 / 12.3. Receding-horizon
+    prototypes (criterion of J at step k+H, constraints checked at every step of the plan,
+    first heading applied; 30 runs unless noted): constant-turn arcs H = 5 / 10 / 20: all
+    pairs within 15 deg in 30 / 50 / ~0 % of runs; two-segment turn plans (31 x 7 per UAV,
+    H = 20, 10 runs): 30 %; rollouts of "fly at a fixed angle off the bearing, never inside
+    R_l" (25 angles, H = 10 / 20): 0 / 13 %. The exact optimum is reachable under the
+    constraints, but only through a multi-step outward manoeuvre that does not pay within
+    the mission (``test_rearranging_at_r_low_does_not_pay_within_the_mission``).
     """
     sc = _scenario("paper-3uav", RUNS_3, STEPS_3)
     res = sim.run_simulation(sc, planner=CRTOPlanner(), seed=0)

@@ -30,10 +30,10 @@ def _view(rng, b, m, *, jitter=300.0):
     return SwarmView(pos, head, est, np.broadcast_to(np.eye(2), (b, 2, 2)), 0, lp, lh, le)
 
 
-@pytest.fixture(scope="module", params=[2, 3])
+@pytest.fixture(scope="module", params=[(2, "numba"), (3, "numba"), (2, "numpy"), (3, "numpy")])
 def planner(request):
-    m = request.param
-    pl = DCAGPlanner()  # the bundled model
+    m, impl = request.param
+    pl = DCAGPlanner(impl=impl)  # the bundled model; compiled kernels or the numpy reference
     pl.reset(batch=1, n_uavs=m, context=CTX)
     return m, pl
 

@@ -1,4 +1,7 @@
-"""The fused single-step path equals the plain composition of its parts, bit for bit."""
+"""The fused single-step numpy path equals the plain composition of its parts, bit for bit.
+
+(The compiled kernels, ``impl="numba"``, are compared with it in test_learning_kernels.py.)
+"""
 
 import numpy as np
 import pytest
@@ -33,7 +36,7 @@ def test_decide_equals_decode_of_outputs_of_encode(tmp_path, m, b):
         lp, lh, le = _views(rng, b, m)
         current = np.array([np.diag(h) for h in lh])
         want = decode(pol.spec, pol.outputs(encode(pol.spec, lp, lh, le)), current)
-        got = pol.decide(lp, lh, le)
+        got = pol.decide(lp, lh, le, impl="numpy")
         assert got.dtype == np.float64 and got.shape == (b, m)
         np.testing.assert_array_equal(got, want)
 

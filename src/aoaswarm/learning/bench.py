@@ -3,13 +3,17 @@
 Per M it times, on this machine, in one run:
 
 - ``decision_time_s``: one swarm decision of :class:`~aoaswarm.planners.dcag.DCAGPlanner`
-  for a single run (features, onnxruntime, decoding, safety filter): the best of 5
-  rounds of the median of ``repeats / 5`` calls;
+  for a single run (features, onnxruntime, decoding, safety filter; the compiled kernels,
+  ``impl="numba"``): the best of 5 rounds of the median of ``repeats / 5`` calls;
 - ``policy_time_s``: the same without the safety filter;
 - ``decisions_per_s_batched``: UAV decisions per second for a batch of runs (``B * M``
   decisions per call, best of 5 calls), the best over batch sizes ``BATCHES`` (``per_batch``
   lists each:
   cache-sized batches are faster per decision than very large ones);
+- ``reference_decision_time_s``, ``reference_decisions_per_s_batched``
+  (``reference_per_batch``): the same for the numpy reference (``impl="numpy"``), timed in
+  the same rounds, interleaved with the kernels (``speedup_single``, ``speedup_batched``:
+  reference time / kernel time);
 - ``crto_fast_decision_time_s``: one swarm decision of CRTO's ``fast`` solver (same state);
 - ``labelling_configs_per_s`` (M in ``LABEL_SIZES``): dataset labelling rate of
   :func:`~aoaswarm.learning.dataset.generate_chunk` (CRTO fast, no spot check).
@@ -76,6 +80,24 @@ def _median_time(fn, repeats: int, rounds: int = 5) -> float:
     return best
 
 
+def _paired_times(fns, repeats: int, rounds: int = 5) -> list[float]:
+    """:func:`_median_time` of several functions with their rounds interleaved, so that the
+    VM's slow and fast phases reach all of them alike."""
+    for fn in fns:
+        fn()
+    per = max(1, repeats // rounds)
+    best = [float("inf")] * len(fns)
+    for _ in range(rounds if repeats >= rounds else 1):
+        for i, fn in enumerate(fns):
+            times = []
+            for _ in range(per):
+                t0 = time.perf_counter()
+                fn()
+                times.append(time.perf_counter() - t0)
+            best[i] = min(best[i], float(np.median(times)))
+    return best
+
+
 def _policy_for(m: int, context, tmp: Path) -> tuple[DCAGPolicy, str]:
     path = bundled_model_path(m)
     if path is not None:
@@ -112,8 +134,16 @@ def bench_dcag(
             policy, kind = _policy_for(m, context, Path(tmp))
             planner = DCAGPlanner(policy)
             planner.reset(batch=1, n_uavs=m, context=context)
+            reference = DCAGPlanner(policy, impl="numpy")
+            reference.reset(batch=1, n_uavs=m, context=context)
             one = _state(1, m, rng)
-            t_one = _median_time(lambda: planner.plan(one, context, rng), repeats)  # noqa: B023
+            t_one, t_ref = _paired_times(
+                [
+                    lambda: planner.plan(one, context, rng),  # noqa: B023
+                    lambda: reference.plan(one, context, rng),  # noqa: B023
+                ],
+                repeats,
+            )
             t_pol = _median_time(
                 lambda: policy.decide(  # noqa: B023
                     one.local_positions,  # noqa: B023
@@ -122,11 +152,18 @@ def bench_dcag(
                 ),
                 repeats,
             )
-            per_batch = {}
+            per_batch, ref_batch = {}, {}
             for b in batches:
                 many = _state(b, m, rng)
-                t = _median_time(lambda: planner.plan(many, context, rng), 5)  # noqa: B023
+                t, tr = _paired_times(
+                    [
+                        lambda: planner.plan(many, context, rng),  # noqa: B023
+                        lambda: reference.plan(many, context, rng),  # noqa: B023
+                    ],
+                    5,
+                )
                 per_batch[str(b)] = b * m / t
+                ref_batch[str(b)] = b * m / tr
             t_crto = _median_time(
                 lambda: optimize_headings(
                     one.positions,  # noqa: B023
@@ -144,6 +181,11 @@ def bench_dcag(
                 "policy_time_s": t_pol,
                 "decisions_per_s_batched": max(per_batch.values()),
                 "per_batch": per_batch,
+                "reference_decision_time_s": t_ref,
+                "reference_decisions_per_s_batched": max(ref_batch.values()),
+                "reference_per_batch": ref_batch,
+                "speedup_single": t_ref / t_one,
+                "speedup_batched": max(per_batch.values()) / max(ref_batch.values()),
                 "hidden": list(policy.spec.hidden),
                 "crto_fast_decision_time_s": t_crto,
                 "crto_over_dcag": t_crto / t_one,

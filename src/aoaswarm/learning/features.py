@@ -19,6 +19,11 @@ current headings:
   \cos(\phi_j-\phi_a),\ \sin(\phi_j-\phi_a),\ \cos(u_j-\phi_a),\ \sin(u_j-\phi_a),\
   \rho(\|p_j-p_a\| - c_l)]` (``5 + 6(M-1)`` values), where
   :math:`\rho(d) = \exp(-\max(d, 0) / (5 v_0 T))` flags a nearly active constraint.
+
+These numpy functions are the reference (and what training uses); the run-time policy
+computes the same features and decoding in compiled kernels
+(:mod:`aoaswarm.learning._kernels`, ``DCAGPolicy.decide(..., impl="numba")``), checked
+against them by ``tests/learning/test_learning_kernels.py``.
 """
 
 from __future__ import annotations

@@ -7,12 +7,18 @@ headings::
     policy.check(n_uavs=2, context=context)           # ValueError when the swarm differs
     u_next = policy.decide(local_positions, local_headings, local_estimates)   # (B, M)
 
+The features, the decoding (and, in :class:`~aoaswarm.planners.dcag.DCAGPlanner`, the safety
+filter) run as compiled kernels (:mod:`aoaswarm.learning._kernels`, ``impl="numba"``, the
+default) or as the numpy reference (``impl="numpy"``: :func:`~.features.encode_checked`,
+:func:`~.features.decode`); onnxruntime evaluates the networks either way.
+
 The bundled models (``aoaswarm/models/dcag_m{M}.onnx``) are rebuilt by
 ``python -m aoaswarm.learning.bundle``.
 """
 
 from __future__ import annotations
 
+import threading
 from importlib import resources
 from pathlib import Path
 
@@ -20,10 +26,26 @@ import numpy as np
 
 from .base import PolicySpec
 from .export import read_metadata_props
-from .features import check_view, decode, encode_checked
+from .features import (
+    PROXIMITY_STEPS,
+    _turn_offsets,
+    check_view,
+    decode,
+    encode_checked,
+    full_view,
+)
 
 #: bundled model kind -> file name pattern (``aoaswarm/models/``)
 BUNDLED = {"improved": "dcag_m{m}.onnx", "paper": "dcag_paper_m{m}.onnx"}
+#: implementations of the steps around the network: compiled kernels or the numpy reference
+IMPLS = ("numba", "numpy")
+
+
+def check_impl(impl) -> str:
+    """``impl`` if it is one of :data:`IMPLS` (``ValueError`` otherwise)."""
+    if impl not in IMPLS:
+        raise ValueError(f"`impl` must be one of {IMPLS}, got {impl!r}")
+    return impl
 
 
 def bundled_model_path(n_uavs: int, kind: str = "improved") -> Path | None:
@@ -83,6 +105,18 @@ class DCAGPolicy:
                 f"(expected (batch, {want_in}) -> (batch, {want_out}))"
             )
         self._in, self._out = inp[0].name, out[0].name
+        spec = self.spec
+        # kernel parameters (see aoaswarm.learning._kernels)
+        if spec.mode == "improved":
+            k_prox = -1.0 / (PROXIMITY_STEPS * spec.step)
+            prm = [1.0 / spec.r_high, spec.r_high, spec.r_low, spec.c_low, k_prox]
+        else:
+            prm = [1.0 / spec.r_high]
+        self._prm = np.array(prm, dtype=np.float64)
+        self._dec_off = np.ascontiguousarray(_turn_offsets(spec.u_max, spec.n_headings))
+        self._dprm_plain = None
+        self._dprm_safe = None  # (safety, packed parameters)
+        self._local = threading.local()
 
     @classmethod
     def load(cls, path, *, threads: int = 1) -> DCAGPolicy:
@@ -116,21 +150,96 @@ class DCAGPolicy:
             )
         return self._session.run([self._out], {self._in: x})[0].astype(np.float64)
 
-    def decide(self, local_positions, local_headings, local_estimates) -> np.ndarray:
-        """Next headings ``(B, M)`` in the turn limit; agent ``a`` reads ``local_*[:, a]`` only."""
-        return self.decide_checked(*check_view(local_positions, local_headings, local_estimates))
+    def decide(self, local_positions, local_headings, local_estimates, *, impl="numba"):
+        """Next headings ``(B, M)`` in the turn limit; agent ``a`` reads ``local_*[:, a]`` only.
 
-    def decide_checked(self, lp, lh, le, cis_lh=None) -> np.ndarray:
+        ``impl``: ``"numba"`` (compiled kernels) or ``"numpy"`` (the reference).
+        """
+        lp, lh, le = check_view(local_positions, local_headings, local_estimates)
+        return self.decide_checked(lp, lh, le, impl=impl)
+
+    def decide_checked(self, lp, lh, le, cis_lh=None, *, impl="numba") -> np.ndarray:
         """:meth:`decide` for views already validated by :func:`~.features.check_view`.
 
-        The features are built in float32 directly and the raw float32 outputs go to
-        :func:`~.features.decode` (the same values as :meth:`decide` always gave).
-        ``cis_lh``: ``cis(lh)`` if already computed (shared with the safety filter).
+        ``impl="numpy"``: the features are built in float32 directly and the raw float32
+        outputs go to :func:`~.features.decode` (``cis_lh``: ``cis(lh)`` if already computed);
+        ``"numba"``: :meth:`decide_fast` without a safety filter.
         """
+        if impl == "numba":
+            return self.decide_fast(lp, lh, le)
+        check_impl(impl)
         f = encode_checked(self.spec, lp, lh, le, dtype=np.float32, cis_lh=cis_lh)
         m = self.spec.n_uavs
         current = lh.reshape(lh.shape[0], m * m)[:, :: m + 1]  # own headings (diagonal)
         return decode(self.spec, self._session.run([self._out], {self._in: f})[0], current)
+
+    def decide_fast(self, lp, lh, le, safety=None) -> np.ndarray:
+        """Compiled-kernel decision for validated views (:mod:`._kernels`).
+
+        ``safety``: ``(sprm, cand_off)`` from :func:`aoaswarm.planners.dcag.safety_params`
+        to apply the safety filter in the decoding kernel, or ``None``.
+        """
+        K = _KERNELS or _load_kernels()
+        spec = self.spec
+        b, m = lp.shape[:2]
+        if m != spec.n_uavs:
+            raise ValueError(f"the view has {m} UAVs, the policy is for {spec.n_uavs}")
+        f, cs = self._scratch(b)
+        if spec.mode == "improved":
+            K.encode_improved(lp, lh, le, self._prm, f, cs)
+        else:
+            K.encode_paper(lp, le, self._prm, f)
+            if safety is not None:
+                K.cis_into(lh.reshape(-1), cs[0].reshape(-1), cs[1].reshape(-1))
+        out = self._session.run([self._out], {self._in: f})[0]
+        u = np.empty((b, m))
+        K.decide(out, lp, lh, le, cs, self._decide_params(safety), u)
+        return u
+
+    def warm_up(self, safety=None) -> None:
+        """Load the kernels (compiled on the first use in an environment, then cached on
+        disk) with one decision on a made-up view, so that no timed step pays for it."""
+        m = self.n_uavs
+        pos = np.stack([1000.0 * np.arange(m), np.zeros(m)], axis=-1)[None]
+        view = full_view(pos, np.zeros((1, m)), np.array([[0.0, 5000.0]]))
+        self.decide_fast(*check_view(*view), safety)
+
+    def _scratch(self, batch: int):
+        """Per-thread float32 feature and cos/sin buffers for a batch of ``batch`` runs."""
+        s = getattr(self._local, "scratch", None)
+        if s is None or s[0].shape[0] != batch:
+            m = self.spec.n_uavs
+            f = np.empty((batch, m, self.spec.n_features), dtype=np.float32)
+            s = self._local.scratch = (f, np.empty((2, batch, m, m)))
+        return s
+
+    def _decide_params(self, safety) -> np.ndarray:
+        """:func:`._kernels.decide_params` for ``safety`` (cached for the last one given)."""
+        if safety is None:
+            if self._dprm_plain is None:
+                self._dprm_plain = _load_kernels().decide_params(
+                    self.spec.head, self._dec_off, self.spec.u_max
+                )
+            return self._dprm_plain
+        key = self._dprm_safe
+        if key is None or key[0] is not safety:
+            prm = _load_kernels().decide_params(
+                self.spec.head, self._dec_off, self.spec.u_max, safety
+            )
+            key = self._dprm_safe = (safety, prm)
+        return key[1]
+
+
+_KERNELS = None
+
+
+def _load_kernels():
+    """Import (and on first use compile or load from the cache) :mod:`._kernels`."""
+    global _KERNELS
+    from . import _kernels
+
+    _KERNELS = _kernels
+    return _kernels
 
 
 def bundled_policy(n_uavs: int, *, kind: str = "improved", threads: int = 1) -> DCAGPolicy:

@@ -1,6 +1,7 @@
 r"""Scalar math for the compiled DCAG kernels (:mod:`aoaswarm.learning._kernels`).
 
-numba-compiled (``nopython``, inlined) replacements of the libm calls that dominate the
+numba-compiled scalar functions (plain ``njit``: LLVM inlines them into the kernels, and
+they compile faster than ``inline="always"``) replacing the libm calls that dominate the
 per-step work, each within 1-2 ulp (float64) of the library functions and falling back to
 them outside the range where the fast form is exact enough:
 
@@ -47,7 +48,7 @@ _C1, _C2, _C3 = 4.16666666666666019037e-02, -1.38888888888741095749e-03, 2.48015
 _C4, _C5, _C6 = -2.75573143513906633035e-07, 2.08757232129817482790e-09, -1.13596475577881948265e-11
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def sincos_fast(x):
     """``(sin x, cos x)`` for ``|x| < SINCOS_LIMIT`` (garbage beyond: see :func:`sincos`)."""
     fn = x * _INVPIO2 + _TOINT - _TOINT  # nearest multiple of pi/2
@@ -72,7 +73,7 @@ def sincos_fast(x):
     return (-a if n & 2 else a), (-b if (n + 1) & 2 else b)
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def sincos(x):
     """``(sin x, cos x)``, any ``x`` (libm beyond ``SINCOS_LIMIT``, for inf and nan)."""
     if abs(x) < SINCOS_LIMIT:
@@ -110,7 +111,7 @@ _Q0, _Q1, _Q2 = 2.485846490142306297962e01, 1.650270098316988542046e02, 4.328810
 _Q3, _Q4 = 4.853903996359136964868e02, 1.945506571482613964425e02
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def _atan(x):
     """Cephes ``atan`` (any sign), written with selects instead of branches."""
     t = abs(x)
@@ -128,7 +129,7 @@ def _atan(x):
     return -y if x < 0.0 else y
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def atan2(y, x):
     """``atan2(y, x)`` in :math:`[-\\pi, \\pi]` (libm for zeros, inf and nan)."""
     if x == 0.0 or y == 0.0 or not (abs(x) < math.inf and abs(y) < math.inf):
@@ -157,7 +158,7 @@ def _bits_as_f64(typingctx, bits):
     return types.float64(types.int64), codegen
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def exp_neg(x):
     """:math:`e^x` for ``x <= 0`` (0 for ``x < -708``; nan for nan)."""
     xc = x if x > -708.0 else -708.0
@@ -172,7 +173,7 @@ def exp_neg(x):
 
 
 # -- norm, wrapping ----------------------------------------------------------------------
-@numba.njit(inline="always", cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def norm(x, y):
     """:math:`\\sqrt{x^2 + y^2}` (``math.hypot`` where the squares leave the normal range)."""
     s = x * x + y * y
@@ -181,7 +182,7 @@ def norm(x, y):
     return math.hypot(x, y)
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def mod_2pi(x):
     """``np.mod(x, 2 pi)`` (fmod, then the sign of the divisor; an exact ``+0`` for 0)."""
     if 0.0 <= x < TWO_PI:  # fmod(x, 2 pi) == x: skip the libm call
@@ -196,14 +197,14 @@ def mod_2pi(x):
     return m
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def wrap_pi(a):
     """:func:`aoaswarm.core.angles.wrap_pi`, bit for bit."""
     w = math.pi - mod_2pi(math.pi - a)
     return w + TWO_PI if w <= -math.pi else w
 
 
-@numba.njit(inline="always", cache=True, error_model="numpy")
+@numba.njit(cache=True, error_model="numpy")
 def wrap_2pi(a):
     """:func:`aoaswarm.core.angles.wrap_2pi`, bit for bit."""
     w = mod_2pi(a)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from aoaswarm.core.angles import wrap_2pi, wrap_pi
-from aoaswarm.learning import _kmath
+from aoaswarm.learning import _kernels as K
 from aoaswarm.learning.base import MLPWeights, PolicySpec
 from aoaswarm.learning.dataset import default_context
 from aoaswarm.learning.export import build_metadata, save_policy
@@ -63,8 +63,6 @@ def policies(tmp_path_factory):
 
 
 def _kernel_features(pol, lp, lh, le):
-    from aoaswarm.learning import _kernels as K
-
     f, cs = (np.array(a) for a in pol._scratch(lp.shape[0]))
     if pol.spec.mode == "improved":
         K.encode_improved(lp, lh, le, pol._prm, f, cs)
@@ -210,30 +208,30 @@ def test_sincos_atan2_exp_norm_within_a_few_ulp_of_libm():
     rng = np.random.default_rng(7)
     x = np.concatenate([rng.uniform(-4, 4, 500), rng.uniform(-4e5, 4e5, 200), [0.0, -0.0]])
     x = np.concatenate([x, np.pi * np.arange(-8, 9) / 4, [1e6, -3e7, 1e300]])
-    sc = np.array([_kmath.sincos(v) for v in x])
+    sc = np.array([K.sincos(v) for v in x])
     assert _ulps(sc[:, 0], np.sin(x)).max() <= 1 and _ulps(sc[:, 1], np.cos(x)).max() <= 1
     for v in (np.inf, -np.inf, np.nan):
-        assert all(math.isnan(t) for t in _kmath.sincos(v))
+        assert all(math.isnan(t) for t in K.sincos(v))
     c, s = np.empty(x.size), np.empty(x.size)
-    _kmath.cis_into(x, c, s)
+    K.cis_into(x, c, s)
     np.testing.assert_array_equal(c, sc[:, 1])
     np.testing.assert_array_equal(s, sc[:, 0])
 
     y, z = rng.normal(size=(2, 600)) * rng.choice([1e-3, 1.0, 1e4], (2, 600))
-    at = np.array([_kmath.atan2(a, b) for a, b in zip(y, z, strict=True)])
+    at = np.array([K.atan2(a, b) for a, b in zip(y, z, strict=True)])
     assert _ulps(at, [math.atan2(a, b) for a, b in zip(y, z, strict=True)]).max() <= 2
     for a, b in [(0.0, -1.0), (-0.0, -1.0), (1.0, 0.0), (0.0, 0.0), (np.inf, 1.0), (1.0, -np.inf)]:
-        assert _kmath.atan2(a, b) == math.atan2(a, b)
-    assert math.isnan(_kmath.atan2(np.nan, 1.0))
+        assert K.atan2(a, b) == math.atan2(a, b)
+    assert math.isnan(K.atan2(np.nan, 1.0))
 
     e = -np.concatenate([rng.uniform(0, 50, 500), [0.0, 1e-300, 700.0, 707.9]])
-    assert _ulps([_kmath.exp_neg(v) for v in e], np.exp(e)).max() <= 2
-    assert _kmath.exp_neg(-708.5) == 0.0 and _kmath.exp_neg(-np.inf) == 0.0
-    assert math.isnan(_kmath.exp_neg(np.nan))
+    assert _ulps([K.exp_neg(v) for v in e], np.exp(e)).max() <= 2
+    assert K.exp_neg(-708.5) == 0.0 and K.exp_neg(-np.inf) == 0.0
+    assert math.isnan(K.exp_neg(np.nan))
 
     pts = [(3.0, 4.0), (1e-200, 1e-200), (1e200, -1e200), (0.0, 0.0), (-2.5, 1e-3)]
     for a, b in pts + list(zip(y, z, strict=True)):
-        assert _ulps(_kmath.norm(a, b), math.hypot(a, b)) <= 1
+        assert _ulps(K.norm(a, b), math.hypot(a, b)) <= 1
 
 
 def test_wraps_are_the_reference_bit_for_bit():
@@ -241,6 +239,6 @@ def test_wraps_are_the_reference_bit_for_bit():
     x = np.concatenate([rng.uniform(-20, 20, 400), rng.uniform(-1e7, 1e7, 100)])
     x = np.concatenate([x, [0.0, -0.0, -1e-300, -1e-17, 1e-17, np.pi, -np.pi, 2 * np.pi]])
     x = np.concatenate([x, [-2 * np.pi, 3 * np.pi, -3 * np.pi, np.nextafter(np.pi, 4)]])
-    np.testing.assert_array_equal([_kmath.wrap_pi(v) for v in x], wrap_pi(x))
-    np.testing.assert_array_equal([_kmath.wrap_2pi(v) for v in x], wrap_2pi(x))
-    assert math.isnan(_kmath.wrap_pi(np.nan)) and math.isnan(_kmath.wrap_2pi(np.inf))
+    np.testing.assert_array_equal([K.wrap_pi(v) for v in x], wrap_pi(x))
+    np.testing.assert_array_equal([K.wrap_2pi(v) for v in x], wrap_2pi(x))
+    assert math.isnan(K.wrap_pi(np.nan)) and math.isnan(K.wrap_2pi(np.inf))

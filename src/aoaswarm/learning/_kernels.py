@@ -17,8 +17,8 @@ here); class decisions are then equal, continuous heads equal to ~1e-15 rad (1 u
 tolerances. Locality is structural: agent ``a``'s row reads ``[b, a]`` slices only.
 
 Compiled on first use and cached on disk (``cache=True``, numba's cache directory: next to
-this file, else the user's cache): the first use in a fresh environment compiles for ~6 s
-(~0.5 s more for the paper mode), later processes pay ~0.4 s (numba's import and start-up)
+this file, else the user's cache): the first use in a fresh environment compiles for ~5 s
+(~0.4 s more for the paper mode), later processes pay ~0.6 s (numba's import and start-up),
 in :meth:`~aoaswarm.planners.dcag.DCAGPlanner.reset`, outside the timed steps.
 
 The scalar math below replaces the libm calls that dominated the per-step work; plain

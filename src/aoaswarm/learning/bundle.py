@@ -34,9 +34,13 @@ RECIPES = {
 }
 #: configurations per (kind, M): the paper-style labels search 73 headings per UAV (slower)
 SAMPLES = {("improved", 2): 80000, ("improved", 3): 60000, ("paper", 2): 30000, ("paper", 3): 8000}
-#: hidden layers where not the mode's default (measured: 128 x 128 on 80k configurations
-#: brings M = 2 from 1.3 to 0.8 deg held-out and its closed-loop RMSE below CRTO's)
-HIDDEN = {("improved", 2): (128, 128)}
+#: hidden layers where not the mode's default (64 x 64 for the improved mode). Measured for
+#: M = 2 on 80k configurations (2026-12-13; 2000 fresh held-out configurations, closed loop
+#: 200 runs x 100 steps, seeds 0 / 1, batched decisions per second in one run): 128 x 128:
+#: 0.91 / 0.86 deg, DCAG/CRTO 0.977 / 0.975, 1.05e6/s; 96 x 96: 1.07 / 1.01 deg, 1.002 /
+#: 1.004, 1.45e6/s; 64 x 64: 1.09 / 1.05 deg, 0.983 / 0.986, 1.83e6/s. The default 64 x 64
+#: keeps the closed loop within 1 % and makes the batched decision 1.75x faster.
+HIDDEN: dict[tuple[str, int], tuple[int, ...]] = {}
 GENERATIONS = 40
 SEED = 2019
 

@@ -156,6 +156,21 @@ def test_three_uavs_end_near_the_optimal_geometry():
     )
     assert np.all(ratio >= 1.0 - 1e-9)  # the optimum is optimal
     assert np.mean(ratio <= 1.10) >= 0.8, np.quantile(ratio, [0.5, 0.8])
+    # the per-pair criterion holds at the end in only 30 % of runs (docstring), but
+    # on the way in the swarm passes through the optimal geometry for its *current*
+    # ranges: all three pairs within 15 deg at some step of 100-160 in 28 of 30 runs (16 of 30
+    # at step 130); the last UAV's arrival at R_l then moves the optimum to 60/60/60 deg.
+    # Threshold 80 % of runs: ~3 binomial standard deviations below the measured 93 %.
+    passed = np.zeros(RUNS_3, dtype=bool)
+    for k in range(100, STEPS_3 + 1):
+        d = res.emitter[:, k, None, :] - res.positions[:, k]
+        bearing = np.arctan2(d[..., 1], d[..., 0])
+        ranges = np.hypot(d[..., 0], d[..., 1])
+        ang = np.rad2deg(_fold(bearing[:, i] - bearing[:, j]))
+        best = [aw.geometry.optimal_angles(rb, noise).angles for rb in ranges]
+        best = np.rad2deg(np.array([_fold(o[i] - o[j]) for o in best]))
+        passed |= (np.abs(ang - best) <= 15.0).all(axis=1)
+    assert passed.mean() >= 0.8, passed.mean()
 
 
 def _lag_excursion(T: int, lag_deg: float, radius: float, speed: float):

@@ -22,7 +22,8 @@ def register(subparsers) -> None:
         help="reproduce every figure and table of the paper + report.html",
         description="Regenerate the paper's Figs. 2, 3, 10-14 and Table 1 (one PNG and one "
         "data file per panel) and our extras, and write DIR/report.html with the paper's "
-        "claims beside our measured values.",
+        "claims beside our measured values. Without --quick/--tiny: the paper's sizes (1000 "
+        "runs, 10000 training generations; ~27 min measured on 2 cores).",
     )
     size = p.add_mutually_exclusive_group()
     size.add_argument(

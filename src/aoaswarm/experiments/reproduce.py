@@ -9,10 +9,11 @@ versions and the run time go to ``DIR/manifest.json``; :mod:`aoaswarm.experiment
 renders ``DIR/report.html`` from it.
 
 Three sizes (:data:`PROFILES`): ``full`` (the paper's 1000 Monte Carlo runs, 10000 training
-generations), ``quick`` (about 10 minutes on two cores: 100 runs, a small training set,
-checkpoints at 0/100/1000 generations, the bundled models for the closed loop) and ``tiny``
-(a test-sized run of every task in about a minute). Ctrl-C (or SIGTERM) stops after the
-current figure's step; the finished figures are kept and the report is written with them.
+generations; ~27 minutes measured on two cores), ``quick`` (at most 10 minutes on two cores:
+100 runs, a small training set, checkpoints at 0/100/1000 generations, the bundled models
+for the closed loop) and ``tiny`` (a test-sized run of every task in about a minute).
+Ctrl-C (or SIGTERM) stops after the current figure's step; the finished figures are kept
+and the report is written with them.
 """
 
 from __future__ import annotations

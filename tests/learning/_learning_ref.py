@@ -8,7 +8,7 @@ from aoaswarm.core import fisher
 from aoaswarm.core.angles import wrap_2pi, wrap_pi
 from aoaswarm.dynamics.constraints import total_violation
 from aoaswarm.dynamics.kinematics import advance, candidate_headings
-from aoaswarm.learning.features import PROXIMITY_STEPS
+from aoaswarm.planners.dcag.features import PROXIMITY_STEPS
 
 
 def encode_loop(spec, lp, lh, le):

@@ -8,8 +8,8 @@ import pytest
 
 from aoaswarm.core.angles import wrap_pi
 from aoaswarm.learning.dataset import DatasetConfig, default_context, generate_dataset
-from aoaswarm.learning.policy import DCAGPolicy, bundled_model_path
 from aoaswarm.learning.train import baselines, deviation_deg
+from aoaswarm.planners.dcag.policy import DCAGPolicy, bundled_model_path
 
 CTX = default_context()
 

@@ -6,7 +6,7 @@ import pytest
 
 from aoaswarm.cli.main import main
 from aoaswarm.learning.dataset import HeadingDataset
-from aoaswarm.learning.policy import DCAGPolicy
+from aoaswarm.planners.dcag.policy import DCAGPolicy
 
 
 def _json(capsys):

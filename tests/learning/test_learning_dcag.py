@@ -10,9 +10,9 @@ from aoaswarm.core.angles import wrap_pi
 from aoaswarm.learning.base import MLPWeights, PolicySpec
 from aoaswarm.learning.dataset import default_context
 from aoaswarm.learning.export import build_metadata, save_policy
-from aoaswarm.learning.features import full_view
 from aoaswarm.planners.base import SwarmView
 from aoaswarm.planners.dcag import DCAGPlanner, safety_filter
+from aoaswarm.planners.dcag.features import full_view
 
 CTX = default_context()
 

@@ -10,7 +10,7 @@ import pytest
 from aoaswarm.learning.base import MLPWeights, PolicySpec, mlp_forward
 from aoaswarm.learning.dataset import default_context
 from aoaswarm.learning.export import build_metadata, load_weights, save_policy, to_onnx
-from aoaswarm.learning.policy import DCAGPolicy
+from aoaswarm.planners.dcag.policy import DCAGPolicy
 
 CTX = default_context()
 
@@ -119,7 +119,7 @@ def test_running_a_policy_does_not_import_torch(tmp_path):
     code = (
         "import sys, numpy as np\n"
         "from aoaswarm.planners.dcag import DCAGPlanner\n"
-        "from aoaswarm.learning.features import full_view\n"
+        "from aoaswarm.planners.dcag.features import full_view\n"
         "from aoaswarm.planners.base import SwarmView\n"
         "import aoaswarm.learning\n"
         f"pl = DCAGPlanner({str(path)!r})\n"

@@ -10,8 +10,8 @@ from aoaswarm.core.angles import wrap_pi
 from aoaswarm.learning.base import MLPWeights, PolicySpec
 from aoaswarm.learning.dataset import default_context
 from aoaswarm.learning.export import build_metadata, save_policy
-from aoaswarm.learning.features import _wrap_pi, decode, encode, full_view
-from aoaswarm.learning.policy import DCAGPolicy, bundled_policy
+from aoaswarm.planners.dcag.features import _wrap_pi, decode, encode, full_view
+from aoaswarm.planners.dcag.policy import DCAGPolicy, bundled_policy
 
 CTX = default_context()
 

@@ -6,7 +6,7 @@ from _learning_ref import encode_loop
 
 from aoaswarm.core.angles import wrap_pi
 from aoaswarm.learning.base import PolicySpec
-from aoaswarm.learning.features import agent_order, decode, encode, full_view, targets
+from aoaswarm.planners.dcag.features import agent_order, decode, encode, full_view, targets
 
 
 def _view(rng, b, m):

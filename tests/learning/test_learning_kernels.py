@@ -8,14 +8,14 @@ import numpy as np
 import pytest
 
 from aoaswarm.core.angles import wrap_2pi, wrap_pi
-from aoaswarm.learning import _kernels as K
 from aoaswarm.learning.base import MLPWeights, PolicySpec
 from aoaswarm.learning.dataset import default_context
 from aoaswarm.learning.export import build_metadata, save_policy
-from aoaswarm.learning.features import check_view, encode_checked, full_view
-from aoaswarm.learning.policy import DCAGPolicy, bundled_policy
 from aoaswarm.planners.base import SwarmView
 from aoaswarm.planners.dcag import DCAGPlanner, safety_filter, safety_params
+from aoaswarm.planners.dcag import _kernels as K
+from aoaswarm.planners.dcag.features import check_view, encode_checked, full_view
+from aoaswarm.planners.dcag.policy import DCAGPolicy, bundled_policy
 
 CTX = default_context()
 #: a comms band that binds (the default c_high is far beyond the formations below)

@@ -4,6 +4,8 @@ Importing this package (and running a policy) never imports torch; training does
 (:mod:`aoaswarm.learning.train`, :mod:`aoaswarm.learning.model`, the ``[train]`` extra).
 """
 
+from ..planners.dcag.features import decode, encode, full_view, targets
+from ..planners.dcag.policy import DCAGPolicy, bundled_model_path, bundled_policy
 from .base import MLPWeights, PolicySpec, mlp_forward
 from .dataset import (
     DatasetChunk,
@@ -17,8 +19,6 @@ from .dataset import (
     sample_configurations,
 )
 from .export import build_metadata, load_weights, save_policy, to_onnx
-from .features import decode, encode, full_view, targets
-from .policy import DCAGPolicy, bundled_model_path, bundled_policy
 
 __all__ = [
     "DCAGPolicy",

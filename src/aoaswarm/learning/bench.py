@@ -31,11 +31,11 @@ from pathlib import Path
 import numpy as np
 
 from ..planners.base import SwarmView
+from ..planners.dcag.features import full_view
+from ..planners.dcag.policy import DCAGPolicy, bundled_model_path
 from .base import MLPWeights, PolicySpec
 from .dataset import DatasetConfig, default_context, generate_chunk
 from .export import build_metadata, save_policy
-from .features import full_view
-from .policy import DCAGPolicy, bundled_model_path
 
 SIZES = tuple(range(2, 9))
 BATCHES = (256, 1024, 4096)

@@ -20,10 +20,16 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import FORMAT_VERSION, MLPWeights, PolicySpec, dumps_metadata
+from ..planners.dcag.spec import (
+    FORMAT_VERSION,
+    KIND,
+    META_KEY,
+    PolicySpec,
+    dumps_metadata,
+    read_metadata_props,
+)
+from .base import MLPWeights
 
-META_KEY = "aoaswarm"
-KIND = "aoaswarm-dcag-policy"
 OPSET = 17
 
 
@@ -101,25 +107,6 @@ def save_policy(path, weights: MLPWeights, spec: PolicySpec, metadata: dict) -> 
     path.write_bytes(model.SerializeToString())
     path.with_suffix(".json").write_text(json.dumps(metadata, indent=2, sort_keys=True) + "\n")
     return path
-
-
-def read_metadata_props(props: dict, source) -> dict:
-    """Parse and check the embedded metadata of a model (``ValueError`` if absent or foreign)."""
-    raw = props.get(META_KEY)
-    if raw is None:
-        raise ValueError(f"{source} is not an aoaswarm DCAG model (no '{META_KEY}' metadata)")
-    try:
-        meta = json.loads(raw)
-    except json.JSONDecodeError as exc:
-        raise ValueError(f"{source}: corrupt model metadata: {exc}") from exc
-    if meta.get("kind") != KIND:
-        raise ValueError(f"{source} is not an aoaswarm DCAG model (kind {meta.get('kind')!r})")
-    if meta.get("format") != FORMAT_VERSION:
-        raise ValueError(
-            f"{source}: model format {meta.get('format')!r} is not supported "
-            f"(this version reads {FORMAT_VERSION})"
-        )
-    return meta
 
 
 def load_weights(path) -> tuple[MLPWeights, PolicySpec, dict]:

@@ -17,8 +17,8 @@ from ..core.angles import wrap_2pi, wrap_pi
 from ..core.noise import RangeDependentNoise
 from ..dynamics.constraints import Constraints
 from ..planners.base import PlanningContext
+from ..planners.dcag.features import encode, full_view, targets
 from .base import PolicySpec
-from .features import encode, full_view, targets
 
 #: key of the JSON metadata in the Parquet schema
 PARQUET_KEY = b"aoaswarm.dataset"

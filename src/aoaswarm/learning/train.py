@@ -29,10 +29,10 @@ import numpy as np
 
 from ..core.angles import dual_deviation, wrap_pi
 from ..dynamics.kinematics import clip_turn
+from ..planners.dcag.features import decode, full_view, own_bearing
 from .base import MLPWeights, PolicySpec, mlp_forward, population_forward
 from .dataset import HeadingDataset
 from .export import build_metadata, load_weights, save_policy
-from .features import decode, full_view, own_bearing
 
 OPTIMIZERS = ("adam", "cmaes")
 

@@ -8,7 +8,7 @@ headings::
     u_next = policy.decide(local_positions, local_headings, local_estimates)   # (B, M)
 
 The features, the decoding (and, in :class:`~aoaswarm.planners.dcag.DCAGPlanner`, the safety
-filter) run as compiled kernels (:mod:`aoaswarm.learning._kernels`, ``impl="numba"``, the
+filter) run as compiled kernels (:mod:`aoaswarm.planners.dcag._kernels`, ``impl="numba"``, the
 default) or as the numpy reference (``impl="numpy"``: :func:`~.features.encode_checked`,
 :func:`~.features.decode`); onnxruntime evaluates the networks either way.
 
@@ -24,8 +24,6 @@ from pathlib import Path
 
 import numpy as np
 
-from .base import PolicySpec
-from .export import read_metadata_props
 from .features import (
     PROXIMITY_STEPS,
     _turn_offsets,
@@ -34,6 +32,7 @@ from .features import (
     encode_checked,
     full_view,
 )
+from .spec import PolicySpec, read_metadata_props
 
 #: bundled model kind -> file name pattern (``aoaswarm/models/``)
 BUNDLED = {"improved": "dcag_m{m}.onnx", "paper": "dcag_paper_m{m}.onnx"}
@@ -106,7 +105,7 @@ class DCAGPolicy:
             )
         self._in, self._out = inp[0].name, out[0].name
         spec = self.spec
-        # kernel parameters (see aoaswarm.learning._kernels)
+        # kernel parameters (see aoaswarm.planners.dcag._kernels)
         if spec.mode == "improved":
             k_prox = -1.0 / (PROXIMITY_STEPS * spec.step)
             prm = [1.0 / spec.r_high, spec.r_high, spec.r_low, spec.c_low, k_prox]
@@ -176,7 +175,7 @@ class DCAGPolicy:
     def decide_fast(self, lp, lh, le, safety=None) -> np.ndarray:
         """Compiled-kernel decision for validated views (:mod:`._kernels`).
 
-        ``safety``: ``(sprm, cand_off)`` from :func:`aoaswarm.planners.dcag.safety_params`
+        ``safety``: ``(sprm, cand_off)`` from :func:`aoaswarm.planners.dcag.filter.safety_params`
         to apply the safety filter in the decoding kernel, or ``None``.
         """
         K = _KERNELS or _load_kernels()

@@ -22,7 +22,7 @@ current headings:
 
 These numpy functions are the reference (and what training uses); the run-time policy
 computes the same features and decoding in compiled kernels
-(:mod:`aoaswarm.learning._kernels`, ``DCAGPolicy.decide(..., impl="numba")``), checked
+(:mod:`aoaswarm.planners.dcag._kernels`, ``DCAGPolicy.decide(..., impl="numba")``), checked
 against them by ``tests/learning/test_learning_kernels.py``.
 """
 
@@ -32,8 +32,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..core.angles import dual_decode, wrap_2pi, wrap_pi
-from .base import PolicySpec
+from ...core.angles import dual_decode, wrap_2pi, wrap_pi
+from .spec import PolicySpec
 
 #: distance scale of the proximity indicators, in steps v0*T
 PROXIMITY_STEPS = 5.0

@@ -1,10 +1,10 @@
 r"""Compiled (numba) DCAG decision step: features, decoding and the safety filter.
 
 The numpy implementations stay the documented reference
-(:func:`aoaswarm.learning.features.encode_checked`, :func:`~aoaswarm.learning.features.decode`,
-:func:`aoaswarm.planners.dcag.safety_filter`); these kernels compute the same quantities run
+(:func:`.features.encode_checked`, :func:`.features.decode`,
+:func:`.filter.safety_filter`); these kernels compute the same quantities run
 by run and agent by agent in one pass, without numpy's per-call overhead, for the run-time
-path :meth:`aoaswarm.learning.policy.DCAGPolicy.decide_checked` and
+path :meth:`aoaswarm.planners.dcag.policy.DCAGPolicy.decide_checked` and
 :class:`aoaswarm.planners.dcag.DCAGPlanner`. onnxruntime still evaluates the networks between
 :func:`encode_improved` / :func:`encode_paper` and :func:`decide`.
 
@@ -243,7 +243,7 @@ HEAD_CODES = {"classes": 0, "dual": 1, "sincos": 2}
 
 @numba.njit(cache=True, error_model="numpy")
 def encode_improved(lp, lh, le, prm, out, cs):
-    """Improved-mode features (:func:`aoaswarm.learning.features.encode_checked`).
+    """Improved-mode features (:func:`aoaswarm.planners.dcag.features.encode_checked`).
 
     ``lp (B, M, M, 2)``, ``lh (B, M, M)``, ``le (B, M, 2)`` float64 C-contiguous;
     ``prm = [1 / R_h, R_h, R_l, c_l, -1 / (5 v0 T)]``; writes ``out (B, M, F)`` (float32)

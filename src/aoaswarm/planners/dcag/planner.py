@@ -1,0 +1,141 @@
+r"""DCAG: distributed collaborative autonomous generation of headings (paper sec. V).
+
+Every UAV agent ``a`` runs its own trained network (trained by :mod:`aoaswarm.learning`, run
+by :mod:`.policy`) on what it knows locally, received over the comms model
+(:class:`~aoaswarm.planners.base.SwarmView`): ``local_positions[:, a]``,
+``local_headings[:, a]`` and its own estimate ``local_estimates[:, a]``. Agents and Monte Carlo
+runs are evaluated together as one batch, but agent ``a``'s decision is a function of its own
+view only (the networks are block-diagonal, the features and the safety filter are per agent);
+no agent reads another agent's private state. When the view carries no local fields (a
+simulator without a comms model), every agent is given the full, shared view.
+
+**Safety filter** (per agent, local): :mod:`.filter`.
+
+**Implementations.** :func:`~.filter.safety_filter` (numpy) is the reference; by default
+(``impl="numba"``) the planner runs the features, the decoding and this filter as compiled
+kernels (:mod:`._kernels`, with :func:`~.filter.safety_params`), which take the same decisions
+3-4x faster for one run and ~1.5x batched; onnxruntime evaluates the networks in both.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ...core._validate import positive_int
+from ..base import Planner, PlanningContext, SwarmView, parse_flag
+from .features import check_view, full_view
+from .filter import _cis, safety_filter, safety_params
+from .policy import BUNDLED, DCAGPolicy, bundled_policy, check_impl
+
+
+class DCAGPlanner(Planner):
+    """Distributed learned planner (``centralized = False``: no central decision delay).
+
+    Parameters
+    ----------
+    model : path, DCAGPolicy, "improved", "paper" or None
+        The exported policy. ``None`` or ``"improved"`` loads the bundled default model for
+        the swarm size at :meth:`reset`, ``"paper"`` the bundled paper-mode model (bundled:
+        M = 2 and 3; other sizes need a path).
+    safety : bool
+        Apply :func:`safety_filter` (default true).
+    threads : int
+        onnxruntime threads.
+    check : bool
+        Refuse a model made for another envelope (turn limit, ranges, step; default true).
+    impl : {"numba", "numpy"}
+        The features, decoding and safety filter as compiled kernels
+        (:mod:`aoaswarm.planners.dcag._kernels`, default) or as the numpy reference
+        (:func:`~aoaswarm.planners.dcag.features.encode_checked`,
+        :func:`~aoaswarm.planners.dcag.features.decode`, :func:`safety_filter`).
+
+    Options also accept their string forms (``"false"``, ``"2"``), as given by
+    ``aoaswarm simulate --planner-option KEY=VALUE``.
+    """
+
+    name = "dcag"
+    centralized = False
+
+    def __init__(
+        self,
+        model=None,
+        *,
+        safety: bool = True,
+        threads: int = 1,
+        check: bool = True,
+        impl: str = "numba",
+    ):
+        self._kind = "improved"
+        if isinstance(model, str) and model in BUNDLED:
+            self._kind, model = model, None
+        elif isinstance(model, str | Path):
+            model = DCAGPolicy.load(model, threads=threads)
+        elif model is not None and not isinstance(model, DCAGPolicy):
+            raise ValueError(
+                f"`model` must be a path, a DCAGPolicy or None, got {type(model).__name__}"
+            )
+        self._given = model
+        self._policy = model
+        self.safety = parse_flag("safety", safety)
+        if isinstance(threads, str) and threads.strip().isdigit():
+            threads = int(threads)
+        self.threads = positive_int("threads", threads)
+        self.check = parse_flag("check", check)
+        self.impl = check_impl(str(impl).strip().lower())
+        self._checked: tuple | None = None
+        self._sprm = None
+
+    def __repr__(self) -> str:
+        src = self._policy.source if self._policy is not None else f"bundled {self._kind}"
+        return f"DCAGPlanner(model={src!r}, safety={self.safety}, impl={self.impl!r})"
+
+    @property
+    def policy(self):
+        return self._policy
+
+    def _ensure(self, n_uavs: int, context: PlanningContext):
+        key = (n_uavs, id(context))
+        if self._checked == key:
+            return self._policy
+        if self._given is None:
+            if self._policy is None or self._policy.n_uavs != n_uavs:
+                self._policy = bundled_policy(n_uavs, kind=self._kind, threads=self.threads)
+        if self._policy.n_uavs != n_uavs:
+            raise ValueError(
+                f"DCAG model {self._policy.source} is for {self._policy.n_uavs} UAVs, "
+                f"the swarm has {n_uavs}"
+            )
+        if self.check:
+            self._policy.check(n_uavs, context)
+        self._sprm = safety_params(context)
+        self._checked = key
+        return self._policy
+
+    def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:
+        self._checked = None
+        policy = self._ensure(n_uavs, context)
+        if self.impl == "numba":  # load the kernels here, not in the first (timed) step
+            policy.warm_up(self._sprm if self.safety else None)
+
+    def plan(self, view: SwarmView, context: PlanningContext, rng: np.random.Generator):
+        """Next headings ``(B, M)``; agent ``a`` uses ``view.local_*[:, a]`` only."""
+        policy = self._ensure(view.n_uavs, context)
+        lp, lh, le = check_view(*local_view(view))  # validated once for the whole step
+        if self.impl == "numba":
+            return policy.decide_fast(lp, lh, le, self._sprm if self.safety else None)
+        eu = _cis(lh)  # e^{i u_j} in every agent's own view: for the features and the filter
+        u = policy.decide_checked(lp, lh, le, cis_lh=eu, impl="numpy")
+        if self.safety:
+            u = safety_filter(u, lp, lh, le, context, cis_headings=eu)
+        return u
+
+
+def local_view(view: SwarmView):
+    """The view's local fields, or the full shared view when the simulator gives none."""
+    if view.local_positions is not None:
+        if view.local_headings is None or view.local_estimates is None:
+            raise ValueError("a SwarmView with `local_positions` needs local headings/estimates")
+        return view.local_positions, view.local_headings, view.local_estimates
+    return full_view(view.positions, view.headings, view.estimate)

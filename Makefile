@@ -4,7 +4,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 PIP_FLAGS := -c constraints.txt
 
-.PHONY: demo test venv lint clean
+.PHONY: demo test venv lint chromium clean
 
 $(BIN)/activate:
 	$(PYTHON) -m venv $(VENV)
@@ -25,7 +25,16 @@ lint: $(VENV)/.test-installed
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
-test: $(VENV)/.test-installed lint
+# Debian's Chromium for the report's browser check (tests/experiments, Playwright drives it):
+# installed with apt-get when missing and running as root; otherwise that one test skips.
+APT := DEBIAN_FRONTEND=noninteractive apt-get -qq -o DPkg::Lock::Timeout=600
+chromium:
+	@command -v chromium >/dev/null 2>&1 || command -v chromium-browser >/dev/null 2>&1 || \
+	{ [ "$$(id -u)" = 0 ] && command -v apt-get >/dev/null 2>&1 && \
+	  $(APT) update >/dev/null 2>&1 && $(APT) install -y chromium >/dev/null 2>&1; } || \
+	echo "make chromium: Chromium is not installed (needs root and apt-get); the browser test skips" >&2
+
+test: $(VENV)/.test-installed lint chromium
 	$(BIN)/python -m pytest -q
 
 clean:

@@ -1,8 +1,9 @@
 """Fixtures of the reproduction tests: one shared ``reproduce --tiny`` run and a Chromium.
 
-Both are computed once per test session even with pytest-xdist: the first worker that needs
-them builds them under a file lock in the session's shared temporary folder, the others
-wait and reuse the result.
+The run is computed once per test session even with pytest-xdist: the first worker that
+needs it builds it under a file lock in the session's shared temporary folder, the others
+wait and reuse the result. Chromium is installed by ``make chromium`` (``make test`` runs
+it), never by the tests.
 """
 
 from __future__ import annotations
@@ -16,7 +17,7 @@ from pathlib import Path
 import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
-import _cdp_browser
+import _browser
 from _reproduce_cli import cli
 
 
@@ -56,15 +57,13 @@ def tiny_run(tmp_path_factory):
 
 
 @pytest.fixture(scope="session")
-def chromium(tmp_path_factory):
-    """Path of a headless-capable Chromium; installed with apt-get as root when missing."""
-    shared = _shared_dir(tmp_path_factory)
-    with _locked(shared / "chromium"):
-        path, reason = _cdp_browser.install_chromium()
+def chromium():
+    """Path of the system Chromium (``make chromium`` installs Debian's)."""
+    path = _browser.find_chromium()
     if path is None:
-        pytest.skip(f"no Chromium for the browser check: {reason}")
+        pytest.skip("no Chromium for the browser check: run `make chromium` (root, apt-get)")
     try:
-        import websocket  # noqa: F401
+        import playwright  # noqa: F401
     except ImportError:
-        pytest.skip("websocket-client is not installed (pip install -e '.[test]')")
+        pytest.skip("Playwright is not installed (pip install -e '.[test]')")
     return path

@@ -8,7 +8,7 @@ import re
 
 import numpy as np
 import pytest
-from _cdp_browser import open_page
+from _browser import open_page
 
 from aoaswarm.experiments.figures_common import fmt
 

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 import numpy as np
+import tomli_w
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from ..core.noise import ConstantNoise, NoiseModel, RangeDependentNoise
@@ -397,27 +398,15 @@ def scenario_from_json(text: str) -> Scenario:
     return validate_scenario(json.loads(text), source="scenario JSON")
 
 
-def _toml_value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int | float):
-        return repr(float(v)) if isinstance(v, float) else str(v)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, list | tuple):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    raise ValueError(f"cannot write {type(v).__name__} to TOML")
+def _drop_none(value):
+    """TOML has no null: absent keys stand for None (the fields' defaults)."""
+    if isinstance(value, dict):
+        return {k: _drop_none(v) for k, v in value.items() if v is not None}
+    if isinstance(value, list | tuple):
+        return [_drop_none(v) for v in value]
+    return value
 
 
-def _to_toml(data: dict, prefix: str = "") -> str:
-    lines = [f"[{prefix}]"] if prefix else []
-    lines += [
-        f"{k} = {_toml_value(v)}"
-        for k, v in data.items()
-        if v is not None and not isinstance(v, dict)
-    ]
-    blocks = ["\n".join(lines)] if lines else []
-    for k, v in data.items():
-        if isinstance(v, dict):
-            blocks.append(_to_toml(v, f"{prefix}.{k}" if prefix else k).strip())
-    return "\n\n".join(blocks) + "\n"
+def _to_toml(data: dict) -> str:
+    """TOML text of a JSON-mode dump (tomli-w; None values are left out)."""
+    return tomli_w.dumps(_drop_none(data))

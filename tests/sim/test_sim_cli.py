@@ -24,6 +24,15 @@ KEYS = {
     "subtended_deg",
     "decision_time_s",
     "results",
+    "safety",
+}
+SAFETY_KEYS = {
+    "min_pair_distance_m",
+    "min_range_m",
+    "max_range_m",
+    "violating_runs",
+    "violating_run_steps",
+    "counts",
 }
 
 
@@ -59,7 +68,14 @@ def test_json_object_and_files(tmp_path, capsys):
     np.testing.assert_allclose(res.rmse, obj["rmse"])
     np.testing.assert_allclose(np.rad2deg(res.subtended), obj["subtended_deg"])
     assert res.seed == 3
-    for name in ("paths.png", "rmse.png", "subtended.png"):
+    assert set(obj["safety"]) == SAFETY_KEYS
+    assert set(obj["safety"]["counts"]) == {"collision", "range_low", "range_high", "comms"}
+    want = res.safety.summary()
+    assert obj["safety"]["counts"] == want["counts"]
+    assert obj["safety"]["violating_runs"] == want["violating_runs"]
+    assert obj["safety"]["min_pair_distance_m"] == pytest.approx(want["min_pair_distance_m"])
+    assert obj["safety"]["min_range_m"] == pytest.approx(res.safety.min_range_m.min())
+    for name in ("paths.png", "rmse.png", "subtended.png", "safety.png"):
         assert (out / name).stat().st_size > 1000
 
 

@@ -5,8 +5,9 @@
    the static analysis: Fig. 2, Fig. 3 and a CRLB map.
 2. The closed-loop Monte Carlo simulation of the ``paper-2uav`` preset with the straight-line
    planner and, where installed, CRTO: ``sim_<planner>.nc`` results, ``sim_<planner>_paths.png``,
-   ``_rmse.png``, ``_subtended.png``, and ``sim_rmse.png`` comparing the planners. The demo
-   uses ``--runs`` (default 50, ours: the paper's 1000 take minutes) of the preset's 200 steps.
+   ``_rmse.png``, ``_subtended.png``, ``_safety.png``, and ``sim_rmse.png`` comparing the
+   planners. The demo uses ``--runs`` (default 50, ours: the paper's 1000 take minutes) of the
+   preset's 200 steps.
 
 Everything is written to ``--out``.
 """

@@ -4,8 +4,8 @@
     aoaswarm simulate my.toml --planner crto --planner-option solver=exhaustive
 
 Writes ``results.nc`` (NetCDF, :func:`aoaswarm.sim.load_results`) and ``paths.png``,
-``rmse.png``, ``subtended.png`` to ``--out``. Ctrl-C stops after the current step, keeps the
-finished steps in ``results.nc`` and exits with status 130.
+``rmse.png``, ``subtended.png``, ``safety.png`` to ``--out``. Ctrl-C stops after the current
+step, keeps the finished steps in ``results.nc`` and exits with status 130.
 """
 
 from __future__ import annotations
@@ -192,6 +192,7 @@ def _report(res, results) -> None:
         "final subtended angles [deg]: " + ", ".join(f"{v:.1f}" for v in sub),
         f"decision time {res.decision_time_s:.3g} s per swarm decision",
         f"constraint violations: {res.violations.count} decisions",
+        res.safety.line(),
         f"results: {results}",
     ]
     sys.stdout.write("\n".join(lines) + "\n")

@@ -1,4 +1,4 @@
-"""Plots of simulation results: paths, RMSE with the CRLB bound, subtended angles.
+"""Plots of simulation results: paths, RMSE with the CRLB bound, subtended angles, safety.
 
 Every function takes ``ax=`` (a new figure when None) and returns the axes; matplotlib is
 imported lazily. ``result`` is a :class:`~aoaswarm.sim.SimulationResult`.
@@ -98,8 +98,45 @@ def plot_subtended(result, *, ax=None, reference_deg=(90.0,)):
     return ax
 
 
+def plot_safety(result, *, ax=None):
+    """Minimum pair distance and minimum true range over each step, on the true paths.
+
+    Per run the extremes of step ``t`` include the segment into ``t``
+    (:mod:`aoaswarm.sim.safety`); drawn over runs as the minimum (solid) and the median
+    (dashed), with :math:`c_l` and :math:`R_l` (dotted). Log y axis.
+    """
+    ax = _axes(ax)
+    sf = result.safety
+    c = result.scenario.constraints
+    k = np.arange(result.steps + 1)
+    series = [("true range", sf.step_min_range_m, c.r_low, "R_l")]
+    if result.n_uavs >= 2:
+        series.insert(0, ("pair distance", sf.step_min_pair_distance_m, c.c_low, "c_l"))
+    for name, data, bound, sym in series:
+        (line,) = ax.semilogy(k, data.min(axis=0), lw=1.5, label=f"min {name} (min over runs)")
+        ax.semilogy(
+            k,
+            np.median(data, axis=0),
+            "--",
+            lw=1,
+            color=line.get_color(),
+            label=f"min {name} (median)",
+        )
+        ax.axhline(bound, color=line.get_color(), ls=":", lw=1, label=f"${sym}$ = {bound:g} m")
+    ax.set_xlabel("step k")
+    ax.set_ylabel("distance [m]")
+    ax.set_title(
+        f"{result.scenario.name}: safety of {result.planner} ({sf.violating_runs}/{result.runs} "
+        "runs violating)"
+    )
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="best", fontsize="small")
+    return ax
+
+
 def save_simulation_plots(result, out_dir, *, prefix: str = "") -> list:
-    """Write ``paths.png``, ``rmse.png`` and ``subtended.png`` (with ``prefix``); return paths."""
+    """Write ``paths.png``, ``rmse.png``, ``subtended.png`` and ``safety.png`` (with
+    ``prefix``); return the paths."""
     from pathlib import Path
 
     import matplotlib
@@ -110,7 +147,13 @@ def save_simulation_plots(result, out_dir, *, prefix: str = "") -> list:
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     written = []
-    for name, fn in (("paths", plot_paths), ("rmse", plot_rmse), ("subtended", plot_subtended)):
+    plots = (
+        ("paths", plot_paths),
+        ("rmse", plot_rmse),
+        ("subtended", plot_subtended),
+        ("safety", plot_safety),
+    )
+    for name, fn in plots:
         if name == "subtended" and result.n_uavs < 2:
             continue
         fig, ax = plt.subplots(figsize=(6.0, 6.0 if name == "paths" else 4.5))

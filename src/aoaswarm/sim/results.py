@@ -21,12 +21,14 @@ from __future__ import annotations
 
 import json
 from dataclasses import dataclass, field, replace
+from functools import cached_property
 from pathlib import Path
 
 import numpy as np
 
 from ..core.angles import wrap_pi
 from ..core.fisher import crlb_of
+from .safety import SafetyMetrics, evaluate_safety
 from .scenario import Scenario, scenario_from_json
 
 
@@ -125,6 +127,9 @@ class SimulationResult:
         The run was stopped (Ctrl-C); the arrays hold the finished steps only.
     local_estimates : ndarray, shape (B, K+1, M, n), optional
         Each UAV's own estimate (distributed estimation only).
+    active : ndarray of bool, shape (B, K+1, M), optional
+        False where a UAV is lost (faults); None: all active. Lost UAVs are left out of
+        :attr:`safety`.
     """
 
     scenario: Scenario
@@ -142,6 +147,7 @@ class SimulationResult:
     interrupted: bool = False
     local_estimates: np.ndarray | None = None
     attrs: dict = field(default_factory=dict)
+    active: np.ndarray | None = None
 
     # -- sizes -----------------------------------------------------------------------
     @property
@@ -213,6 +219,14 @@ class SimulationResult:
         d = self.decision_time
         return float(d.mean()) if d.size else float("nan")
 
+    @cached_property
+    def safety(self) -> SafetyMetrics:
+        """Violations of the constraints on the true paths, at the steps and along the
+        segments between them (:mod:`aoaswarm.sim.safety`, DESIGN section 12)."""
+        return evaluate_safety(
+            self.positions, self.emitter, self.scenario.constraint_set(), active=self.active
+        )
+
     def summary(self, results_path=None) -> dict:
         """The ``aoaswarm simulate --json`` object (DESIGN section 10)."""
         return {
@@ -225,6 +239,7 @@ class SimulationResult:
             "subtended_deg": np.rad2deg(self.subtended).tolist(),
             "decision_time_s": self.decision_time_s,
             "results": None if results_path is None else str(results_path),
+            "safety": self.safety.summary(),
         }
 
     # -- files -----------------------------------------------------------------------
@@ -255,6 +270,12 @@ class SimulationResult:
         }
         if self.local_estimates is not None:
             data["local_estimates"] = (("run", "step", "uav", "state"), self.local_estimates)
+        if self.active is not None:
+            data["active"] = (("run", "step", "uav"), self.active.astype(np.int8))
+        sf = self.safety  # for readers of the file; load_results recomputes it from the paths
+        for name in ("min_pair_distance", "max_pair_distance", "min_range", "max_range"):
+            data[f"safety_step_{name}"] = (("run", "step"), getattr(sf, f"step_{name}_m"))
+        data["safety_violating"] = (("run", "step"), sf.violating.astype(np.int8))
         coords = {
             "run": np.asarray(self.run_index, dtype=np.int64),
             "step": np.arange(K1),
@@ -290,6 +311,7 @@ class SimulationResult:
     def from_dataset(cls, ds) -> SimulationResult:
         a = ds.attrs
         le = ds["local_estimates"].values if "local_estimates" in ds else None
+        act = ds["active"].values.astype(bool) if "active" in ds else None
         return cls(
             scenario=scenario_from_json(a["scenario"]),
             planner=str(a["planner"]),
@@ -311,6 +333,7 @@ class SimulationResult:
             interrupted=bool(int(a.get("interrupted", 0))),
             local_estimates=le,
             attrs=json.loads(a.get("extra", "{}")),
+            active=act,
         )
 
 
@@ -330,6 +353,12 @@ def load_results(path) -> SimulationResult:
 
 
 _RUN_FIELDS = ("positions", "headings", "estimates", "position_cov", "emitter", "crlb_trace")
+
+
+def _active_or_all(res: SimulationResult) -> np.ndarray:
+    if res.active is not None:
+        return res.active
+    return np.ones(res.positions.shape[:3], dtype=bool)
 
 
 def merge_results(parts) -> SimulationResult:
@@ -365,6 +394,8 @@ def merge_results(parts) -> SimulationResult:
     le = None
     if first.local_estimates is not None:
         le = cat(lambda p: p.local_estimates)
+    if any(p.active is not None for p in parts):
+        kw["active"] = cat(lambda p: _active_or_all(p))
     return replace(
         first,
         run_index=idx[order],

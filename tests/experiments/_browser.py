@@ -22,7 +22,10 @@ _INFO_JS = """async () => {
   await Promise.all(Array.from(document.images).map(i => i.decode().then(() => 1, () => 0)));
   return {title: document.title, text: document.body.innerText.length,
           images: Array.from(document.images).map(i => ({complete: i.complete,
-            width: i.naturalWidth, height: i.naturalHeight, alt: i.alt}))};
+            width: i.naturalWidth, height: i.naturalHeight, alt: i.alt})),
+          sections: Array.from(document.querySelectorAll('h2'))
+            .filter(h => h.offsetHeight > 0).map(h => h.id),
+          criteria: Array.from(document.querySelectorAll('td.crit')).map(t => t.innerText.trim())};
 }"""
 
 
@@ -41,6 +44,9 @@ class PageResult:
     screenshot: bytes = b""
     title: str = ""
     text_length: int = 0
+    #: ids of the rendered h2 sections, and the visible text of every claim's criterion cell
+    sections: list[str] = field(default_factory=list)
+    criteria: list[str] = field(default_factory=list)
 
 
 def open_page(chromium: str, path, *, timeout: float = 60.0) -> PageResult:
@@ -77,4 +83,6 @@ def open_page(chromium: str, path, *, timeout: float = 60.0) -> PageResult:
         screenshot=shot,
         title=info["title"],
         text_length=int(info["text"]),
+        sections=info.get("sections", []),
+        criteria=info.get("criteria", []),
     )

@@ -21,6 +21,8 @@ PAPER_PANELS = (
     + ["fig14a", "fig14b"]
 )
 EXTRAS = ["crlb_map", "efficiency", "solvers", "objective"]
+#: the report's sections beyond the figures (issue 14)
+SECTIONS = ("summary", "findings", "figures", "safety", "generality", "extras", "errata")
 
 
 def _png(path):
@@ -65,6 +67,61 @@ def test_data_files_hold_the_plotted_numbers(tiny_run):
     assert f"final {fmt(phi[-1])} deg" in by_key["fig12b"]["claims"][0]["ours"]
 
 
+def test_every_claim_has_a_criterion_a_verdict_and_a_rerun_command(tiny_run):
+    from aoaswarm.experiments.report import rerun_command, verdict_counts
+    from aoaswarm.experiments.reproduce import FIGURES
+    from aoaswarm.experiments.verdicts import ALL_VERDICTS, INFO
+
+    out, manifest, _, _ = tiny_run
+    page = (out / "report.html").read_text()
+    for r in manifest["records"]:
+        assert r["task"] in FIGURES, r["key"]
+        assert html.escape(rerun_command(r["task"], "tiny"), quote=True) in page
+        assert r["data"] and (out / r["data"]).is_file(), r["key"]
+        for c in r["claims"]:
+            assert c["verdict"] in ALL_VERDICTS
+            assert c["criterion"] and html.escape(c["criterion"], quote=True) in page
+            if c["verdict"] != INFO:
+                assert not c["criterion"].startswith("none"), (r["key"], c["what"])
+    # the summary line counts the verdicts as they are
+    counts = verdict_counts(manifest["records"])
+    p = counts["paper"]
+    assert (
+        f"Paper claims: {p['agrees']} agree, {p['partly']} partly, {p['disagrees']} disagree, "
+        f"{p['not comparable']} not comparable." in page
+    )
+    n = sum(len(r["claims"]) for r in manifest["records"])
+    assert sum(p.values()) + sum(counts["own"].values()) + counts["info"] == n
+    # the report has its Findings, Safety and Generality sections, each with content
+    for sec in ("findings", "safety", "generality"):
+        assert f"<h2 id='{sec}'>" in page
+    assert "finding-paper_training" in page and "finding-end_geometry" in page
+    by_key = {r["key"]: r for r in manifest["records"]}
+    assert by_key["safety"]["group"] == "safety" and len(by_key["safety"]["claims"]) >= 10
+    assert by_key["generality"]["claims"]
+
+
+def test_rerun_command_reproduces_one_figure(tiny_run, tmp_path):
+    """The command printed beside a claim reruns that figure alone, with the same numbers."""
+    import json
+    import shlex
+
+    from _reproduce_cli import cli
+
+    from aoaswarm.experiments.report import rerun_command
+
+    _, manifest, _, _ = tiny_run
+    cmd = shlex.split(rerun_command("fig2", "tiny"))
+    assert cmd[:2] == ["aoaswarm", "reproduce"]
+    args = [tmp_path if a == "DIR" else a for a in cmd[1:]]
+    proc = cli(*args, "--quiet")
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    again = json.loads((tmp_path / "manifest.json").read_text())
+    assert [r["key"] for r in again["records"]] == ["fig2"]
+    first = next(r for r in manifest["records"] if r["key"] == "fig2")
+    assert again["records"][0]["claims"] == first["claims"]
+
+
 def test_progress_goes_to_stderr(tiny_run):
     _, manifest, _, stderr = tiny_run
     n = len(manifest["tasks"])
@@ -105,6 +162,11 @@ def test_report_opens_in_headless_chromium(tiny_run, chromium):
     out, manifest, _, _ = tiny_run
     res = open_page(chromium, out / "report.html")
     assert res.errors == []
+    assert set(SECTIONS) <= set(res.sections), res.sections
+    # every claim row shows its criterion: the summary table and each figure's table
+    n_claims = sum(len(r["claims"]) for r in manifest["records"])
+    assert len(res.criteria) == 2 * n_claims
+    assert all(len(c) > 10 for c in res.criteria), [c for c in res.criteria if len(c) <= 10]
     n_images = sum(1 for r in manifest["records"] if r.get("image"))
     assert len(res.images) == n_images
     assert all(i["complete"] and i["width"] > 0 and i["height"] > 0 for i in res.images)

@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core._validate import positive_int
+from .verdicts import ALL_VERDICTS, INFO, Rule
 
 # -- settings ---------------------------------------------------------------------------------
 
@@ -190,26 +191,37 @@ def settings_for(profile: str = "quick", **changes) -> Settings:
 
 
 # -- records ----------------------------------------------------------------------------------
-VERDICTS = ("agrees", "differs", "partly", "info")
+VERDICTS = ALL_VERDICTS
 
 
 @dataclass
 class Claim:
-    """One paper statement and what we measured.
+    """One paper statement, the criterion fixed before the run, and what we measured.
 
-    ``verdict``: ``"agrees"`` (within the stated tolerance), ``"differs"``, ``"partly"`` or
-    ``"info"`` (no comparable number in the paper). ``value`` holds the raw measurement.
+    ``verdict``: one of :data:`aoaswarm.experiments.verdicts.VERDICTS` (``"agrees"``,
+    ``"partly"``, ``"disagrees"``, ``"not comparable"``), or ``"info"`` for a measurement of
+    ours beside the claims. ``criterion``: the rule's text, printed beside the claim.
+    ``value`` holds the raw measurement. Build claims with :func:`claim`.
     """
 
     what: str
     paper: str
     ours: str
-    verdict: str = "info"
+    verdict: str = INFO
     value: object = None
+    criterion: str = ""
 
     def __post_init__(self):
-        if self.verdict not in VERDICTS:
-            raise ValueError(f"`verdict` must be one of {VERDICTS}, got {self.verdict!r}")
+        if self.verdict not in ALL_VERDICTS:
+            raise ValueError(f"`verdict` must be one of {ALL_VERDICTS}, got {self.verdict!r}")
+        if not self.criterion:
+            raise ValueError("`criterion` must state the rule of the verdict")
+
+
+def claim(what: str, paper: str, ours: str, rule: Rule, value, *, judged=None) -> Claim:
+    """A :class:`Claim` judged by ``rule`` on ``judged`` (default: ``value``)."""
+    v = rule.judge(value if judged is None else judged)
+    return Claim(what, paper, ours, v, value, rule.text)
 
 
 @dataclass
@@ -226,20 +238,13 @@ class Record:
     notes: list[str] = field(default_factory=list)
     seconds: float = 0.0
     group: str = "paper"
+    #: the reproduce task that makes this record (``aoaswarm reproduce --only TASK``)
+    task: str = ""
 
     def to_json(self) -> dict:
         d = asdict(self)
         d["claims"] = [asdict(c) for c in self.claims]
         return d
-
-
-def verdict(ok: bool | None, partly: bool = False) -> str:
-    """``"agrees"`` / ``"differs"`` (``"partly"`` when ``partly``; ``"info"`` for None)."""
-    if ok is None:
-        return "info"
-    if ok:
-        return "agrees"
-    return "partly" if partly else "differs"
 
 
 # -- the run context --------------------------------------------------------------------------

@@ -111,16 +111,41 @@ def first_step(mask) -> int | None:
     return int(bad[-1] + 2) if bad.size else 1
 
 
+def bound_of(result) -> tuple[np.ndarray, str]:
+    """The CRLB bound of the estimator that flew ``result`` (steps 1..K) and its legend.
+
+    Mean-bearing estimators (the paper's ML) reach the bound *without* the variance term,
+    scatter-aware ones the bound with it (DESIGN section 4,
+    :func:`aoaswarm.sim.bound.estimator_bound`).
+    """
+    from ..sim.bound import estimator_bound
+
+    bound, vt = estimator_bound(result)
+    e = result.scenario.estimator
+    what = f"{e.kind.upper()} {'with the scatter' if e.scatter else 'on mean bearings'}"
+    label = f"CRLB {'with' if vt else 'without'} the variance term ({what})"
+    return bound, label
+
+
 def rmse_curves(run, name: str, results: dict, *, header=None) -> str:
-    """CSV of step, RMSE and CRLB bound of several simulation results (label -> result)."""
+    """CSV of step, RMSE and CRLB bounds of several simulation results (label -> result).
+
+    ``crlb_bound_*``: the bound of the estimator flown (the plotted one, :func:`bound_of`);
+    ``crlb_model_bound_*``: the bound of the scenario's noise model (with its variance term),
+    which a mean-bearing estimator cannot reach.
+    """
     first = next(iter(results.values()))
     cols = {"step": np.arange(1, first.steps + 1)}
+    legends = []
     for label, res in results.items():
         tag = label.replace(" ", "_")
+        bound, legend = bound_of(res)
         cols[f"rmse_{tag}_m"] = res.rmse
-        cols[f"crlb_bound_{tag}_m"] = res.crlb_bound
+        cols[f"crlb_bound_{tag}_m"] = bound
+        cols[f"crlb_model_bound_{tag}_m"] = res.crlb_bound
         cols[f"median_error_{tag}_m"] = median_error(res)
-    return write_csv(run, name, cols, header=header)
+        legends.append(f"crlb_bound_{tag}_m: {legend}")
+    return write_csv(run, name, cols, header=[*(header or []), *legends])
 
 
 def median_error(result) -> np.ndarray:

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .figures_base import Claim, Record, verdict
+from .figures_base import Record, claim
 from .figures_common import (
     figure,
     fmt,
@@ -24,6 +24,7 @@ from .figures_common import (
     save_png,
     write_csv,
 )
+from .verdicts import AtMost, Between, Measurement, NotComparable
 
 #: the paper's Table 1 (UAV 1 | UAV 2: r, phi[-pi,pi], phi[0,2pi], Phi[-pi,pi], Phi[0,2pi])
 PAPER_TABLE1 = (
@@ -266,27 +267,29 @@ def table1(run) -> list[Record]:
             image=img,
             data=data,
             claims=[
-                Claim(
+                claim(
                     "phi[0,2pi] is phi[-pi,pi] wrapped",
                     "not in the printed rows "
                     f"(erratum 8): {consistent} of {paper.size // 5} angles consistent",
                     f"max |wrap_2pi(phi_pi) - phi_2pi| = {fmt(ours_err)} rad",
-                    verdict(ours_err < 1e-9),
+                    AtMost(
+                        1e-9, quantity="max |wrap_2pi(phi_pi) - phi_2pi| of our rows", unit="rad"
+                    ),
                     ours_err,
                 ),
-                Claim(
+                claim(
                     "ranges r within [R_l, R_h]",
                     f"{fmt(c.get('r_low'))} .. "
                     f"{fmt(c.get('r_high'))} m (printed rows: 2121 .. 14099 m)",
                     f"{fmt(r_all.min())} .. {fmt(r_all.max())} m over {ds.n_configs} "
                     "configurations",
-                    verdict(
-                        bool(
-                            r_all.min() >= c.get("r_low", 0) - 1e-6
-                            and r_all.max() <= c.get("r_high", 1e99) + 1e-6
-                        )
-                    ),
+                    AtMost(1e-6, quantity="largest excursion outside [R_l, R_h]", unit="m"),
                     [r_all.min(), r_all.max()],
+                    judged=max(
+                        float(c.get("r_low", 0) - r_all.min()),
+                        float(r_all.max() - c.get("r_high", 1e99)),
+                        0.0,
+                    ),
                 ),
             ],
             params={
@@ -338,33 +341,41 @@ def fig10(run) -> list[Record]:
         what = "smaller of the two wrapped deviations" if metric == "paper_deg" else "deviation"
         d0, _ = _history_at(r.history, 0, "train", metric)
         claims.append(
-            Claim(
+            claim(
                 f"{mode}: initial mean {what} (UAV 1, 2)",
                 "about 90 deg",
                 f"{', '.join(fmt(v) for v in d0)} deg",
-                "info",
+                Between(75.0, 105.0, 60.0, 120.0, quantity="each UAV's deviation", unit="deg")
+                if mode == "paper mode"
+                else NotComparable(
+                    "ours: an untrained classifier over the turn-limited candidates starts "
+                    "near the current heading, not at a random one"
+                ),
                 d0,
+                judged=max(d0, key=lambda v: abs(v - 90.0)),
             )
         )
         if c.generations >= 100:
             d100, g = _history_at(r.history, 100, "train", metric)
             claims.append(
-                Claim(
+                claim(
                     f"{mode}: training {what} after {g} generations",
                     "about 5 deg after 100 generations",
                     f"{', '.join(fmt(v) for v in d100)} deg",
-                    verdict(max(d100) <= 7.5, partly=max(d100) <= 15),
+                    AtMost(7.5, partly=15.0, quantity="the larger UAV deviation", unit="deg"),
                     d100,
+                    judged=max(d100),
                 )
             )
         dl, g = _history_at(r.history, c.generations, "test", metric)
         claims.append(
-            Claim(
+            claim(
                 f"{mode}: held-out {what} after {g} generations",
                 "below 1 deg after 10000 generations",
                 f"{', '.join(fmt(v) for v in dl)} deg",
-                verdict(max(dl) < 1.0, partly=max(dl) < 3.0),
+                AtMost(1.0, partly=3.0, quantity="the larger UAV deviation", unit="deg"),
                 dl,
+                judged=max(dl),
             )
         )
     notes = [
@@ -444,23 +455,38 @@ def fig11(run) -> list[Record]:
             "c": "1000 iterations: the UAVs follow the target",
         }.get(letter, "10000 iterations: mean deviation below 1 deg, accuracy keeps improving")
         claims = [
-            Claim(
+            claim(
                 "behaviour",
                 paper_txt,
                 f"final RMSE {fmt(sim.final_rmse)} m, median error "
                 f"{fmt(median_error(sim)[-1])} m, final mean phi_12 {fmt(phi[-1])} deg",
-                "info",
+                NotComparable("the paper describes a path picture, it gives no number"),
                 [sim.final_rmse, float(phi[-1])],
             ),
         ]
         if dev is not None:
             claims.append(
-                Claim(
+                claim(
                     "held-out deviation of this network (paper's loss)",
                     "-",
                     f"{', '.join(fmt(v) for v in dev)} deg",
-                    "info",
+                    Measurement(),
                     dev,
+                )
+            )
+        med = float(median_error(sim)[-1])
+        if i == 0:
+            med_first = med
+        elif i == len(panels[:4]) - 1:
+            claims.append(
+                claim(
+                    "accuracy improves with training",
+                    "'the accuracy of target positioning is continuously improved'",
+                    f"final median error {fmt(med)} m vs {fmt(med_first)} m with panel (a)'s "
+                    f"network ({fmt(med / med_first)} x)",
+                    AtMost(0.5, partly=0.9, quantity="final median error / panel (a)'s"),
+                    [med, med_first],
+                    judged=med / med_first if med_first > 0 else float("nan"),
                 )
             )
         notes = []

@@ -8,10 +8,13 @@ Every run is :func:`aoaswarm.sim.simulate_runs` (through :meth:`Run.simulate`) o
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from .figures_base import Claim, Record, verdict
+from .figures_base import Record, claim
 from .figures_common import (
+    bound_of,
     figure,
     first_step,
     fmt,
@@ -24,6 +27,7 @@ from .figures_common import (
     write_csv,
 )
 from .figures_learning import dcag_model
+from .verdicts import AtLeast, Between, Measurement
 
 _CAP12 = (
     "The performance of DCAG method with two UAVs. (a) Generated paths based on DCAG "
@@ -68,19 +72,27 @@ def _rmse_panel(run, results: dict, key: str, title: str):
 
     fig, ax = figure(size=(7.0, 4.8))
     for label, res in results.items():
-        plot_rmse(res, ax=ax, label=label)
+        plot_rmse(res, ax=ax, label=label, bound=False)
+        bound, legend = bound_of(res)
+        k = np.arange(1, res.steps + 1)
+        ax.semilogy(
+            k, bound, "--", color=ax.lines[-1].get_color(), lw=1, label=f"{legend}, {label}"
+        )
         ax.semilogy(
             np.arange(1, res.steps + 1),
             median_error(res),
             ":",
-            color=ax.lines[-1].get_color(),
+            color=ax.lines[-2].get_color(),
             lw=1,
             label=f"median error {label}",
         )
     ax.legend(fontsize="x-small", ncol=2)
     ax.set_title(title)
     first = next(iter(results.values()))
-    hdr = [f"{first.runs} Monte Carlo runs; RMSE over runs, CRLB bound sqrt(mean tr J_acc^-1)"]
+    hdr = [
+        f"{first.runs} Monte Carlo runs; RMSE over runs, CRLB bound sqrt(mean tr J_acc^-1) "
+        "of the estimator flown"
+    ]
     return save_png(run, fig, f"{key}.png"), rmse_curves(run, f"{key}.csv", results, header=hdr)
 
 
@@ -119,19 +131,23 @@ def fig12(run) -> list[Record]:
             params=_sim_params(dc, shown_run=int(dc.run_index[b])),
             notes=notes,
             claims=[
-                Claim(
+                claim(
                     "UAVs fly apart first, then toward the target",
                     "separation grows, then the UAVs close in",
                     f"mean separation peaks at {fmt(sep_mean[k_sep])} m at step "
                     f"{k_sep} (start {fmt(sep_mean[0])} m); final mean ranges "
                     f"{', '.join(fmt(v) for v in r_end)} m (R_l = {fmt(sc.constraints.r_low)} m)",
-                    verdict(
-                        bool(
-                            sep_mean[k_sep] > 2 * sep_mean[0]
-                            and r_end.max() < 0.5 * _ranges(dc, 0, 0).min()
-                        )
+                    AtLeast(
+                        2.0,
+                        partly=1.0,
+                        quantity="min(peak / start separation, "
+                        "smallest start range / largest final range)",
                     ),
                     [float(sep_mean[k_sep]), k_sep, r_end],
+                    judged=min(
+                        float(sep_mean[k_sep] / sep_mean[0]),
+                        float(_ranges(dc, 0, 0).min() / r_end.max()),
+                    ),
                 ),
             ],
         )
@@ -169,7 +185,7 @@ def fig12(run) -> list[Record]:
             data=data,
             params=_sim_params(dc, tolerance_deg=5.0),
             claims=[
-                Claim(
+                claim(
                     "phi_12 reaches pi/2",
                     "after about 80 steps",
                     (
@@ -178,15 +194,29 @@ def fig12(run) -> list[Record]:
                         else "never within 5 deg of 90 deg; "
                     )
                     + f"final {fmt(phi[-1])} deg",
-                    verdict(k90 is not None and 40 <= k90 <= 160, partly=k90 is not None),
+                    Between(
+                        60,
+                        100,
+                        1,
+                        math.inf,
+                        quantity="first step with the mean phi_12 within 5 deg of 90 (0: never)",
+                    ),
                     [k90, k90s],
+                    judged=0 if k90 is None else k90,
                 ),
-                Claim(
+                claim(
                     "error falls sharply",
                     "after about the 15th step",
                     f"median error halves by step {k_half if k_half else 'never'}",
-                    verdict(k_half is not None and k_half <= 45, partly=k_half is not None),
+                    Between(
+                        5,
+                        25,
+                        1,
+                        math.inf,
+                        quantity="step at which the median error halves (0: never)",
+                    ),
                     k_half,
+                    judged=0 if k_half is None else k_half,
                 ),
             ],
         )
@@ -211,11 +241,11 @@ def fig12(run) -> list[Record]:
             data=data,
             params=_sim_params(st, shown_run=int(st.run_index[bs])),
             claims=[
-                Claim(
+                claim(
                     "each UAV flies directly toward the estimate",
                     "-",
                     f"final mean phi_12 {fmt(phi_st[-1])} deg (DCAG {fmt(phi[-1])} deg)",
-                    "info",
+                    Measurement(),
                     float(phi_st[-1]),
                 )
             ],
@@ -226,6 +256,7 @@ def fig12(run) -> list[Record]:
         run, {label: dc, "straight": st}, "fig12d", f"(d) RMSE over {dc.runs} runs, 2 UAVs"
     )
     t_dc, t_st = geo_mean(dc.rmse), geo_mean(st.rmse)
+    b_dc, b_st = bound_of(dc)[0], bound_of(st)[0]
     m_dc, m_st = geo_mean(median_error(dc)), geo_mean(median_error(st))
     recs.append(
         Record(
@@ -236,21 +267,24 @@ def fig12(run) -> list[Record]:
             data=data,
             params=_sim_params(dc),
             claims=[
-                Claim(
+                claim(
                     "optimized paths reduce the error; straight line large and uncertain",
-                    "DCAG clearly below straight line (agrees: by 20 % or more)",
+                    "DCAG clearly below the straight line",
                     f"RMSE (geometric mean over the steps) {fmt(t_dc)} m vs "
                     f"{fmt(t_st)} m ({fmt(t_st / t_dc)} x); median error {fmt(m_dc)} m vs "
                     f"{fmt(m_st)} m; final RMSE {fmt(dc.final_rmse)} m vs {fmt(st.final_rmse)} m",
-                    verdict(t_st >= 1.2 * t_dc, partly=t_st > t_dc),  # 20 % margin: 'clearly'
+                    AtLeast(
+                        1.2, partly=1.0, quantity="RMSE straight / RMSE DCAG (geometric means)"
+                    ),
                     [t_dc, t_st, m_dc, m_st],
+                    judged=t_st / t_dc,
                 ),
-                Claim(
-                    "final CRLB bound",
+                claim(
+                    "final CRLB bound (of the estimator flown)",
                     "-",
-                    f"{fmt(dc.crlb_bound[-1])} m vs {fmt(st.crlb_bound[-1])} m",
-                    "info",
-                    [float(dc.crlb_bound[-1]), float(st.crlb_bound[-1])],
+                    f"{fmt(b_dc[-1])} m vs {fmt(b_st[-1])} m ({bound_of(dc)[1]})",
+                    Measurement(),
+                    [float(b_dc[-1]), float(b_st[-1])],
                 ),
             ],
         )
@@ -297,13 +331,18 @@ def fig14(run) -> list[Record]:
                 scale_length=w.scale_length,
             ),
             claims=[
-                Claim(
+                claim(
                     "UAVs cannot reach the planned waypoints",
                     "displaced by the wind (eq. 44)",
                     f"mean displacement from the planned waypoint {fmt(qn.mean())} m per step "
                     f"(max {fmt(qn.max())} m; step v0 T = {fmt(v0t)} m)",
-                    verdict(bool(qn.mean() > 0)),
+                    AtLeast(
+                        0.1,
+                        partly=0.02,
+                        quantity="mean displacement per step / step length v0 T",
+                    ),
                     [float(qn.mean()), float(qn.max())],
+                    judged=float(qn.mean() / v0t),
                 )
             ],
         )
@@ -326,13 +365,20 @@ def fig14(run) -> list[Record]:
             data=data,
             params=_sim_params(dw),
             claims=[
-                Claim(
+                claim(
                     "error with disturbance",
                     "slightly higher than without",
                     f"RMSE (geometric mean over the steps) {fmt(tw)} m vs {fmt(tn)} m; median "
                     f"error {fmt(mw)} m vs {fmt(mn)} m ({fmt(ratio)} x)",
-                    verdict(1.0 <= ratio <= 2.0, partly=ratio > 2.0),
+                    Between(
+                        1.05,
+                        1.5,
+                        1.0,
+                        3.0,
+                        quantity="median error with wind / without (geometric means)",
+                    ),
                     [tw, tn, mw, mn],
+                    judged=ratio,
                 )
             ],
         )
@@ -352,7 +398,7 @@ def objective(run) -> list[Record]:
         f"CRTO objective, 3 UAVs, {inst.runs} runs",
     )
     ti, ta = geo_mean(inst.rmse), geo_mean(acc.rmse)
-    bi, ba = float(inst.crlb_bound[-1]), float(acc.crlb_bound[-1])
+    bi, ba = float(bound_of(inst)[0][-1]), float(bound_of(acc)[0][-1])
     mi, ma = geo_mean(median_error(inst)), geo_mean(median_error(acc))
     return [
         Record(
@@ -365,19 +411,19 @@ def objective(run) -> list[Record]:
             group="extra",
             params=_sim_params(inst, solver="fast"),
             claims=[
-                Claim(
-                    "final CRLB bound",
+                claim(
+                    "final CRLB bound (of the estimator flown)",
                     "-",
                     f"instantaneous {fmt(bi)} m, accumulated {fmt(ba)} m",
-                    "info",
+                    Measurement(),
                     [bi, ba],
                 ),
-                Claim(
+                claim(
                     "RMSE, geometric mean over the steps (median error)",
                     "-",
                     f"instantaneous {fmt(ti)} m "
                     f"({fmt(mi)} m), accumulated {fmt(ta)} m ({fmt(ma)} m)",
-                    "info",
+                    Measurement(),
                     [ti, ta, mi, ma],
                 ),
             ],

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .figures_base import Claim, Record, verdict
+from .figures_base import Record, claim
 from .figures_common import figure, fmt, save_png, write_csv, write_json, write_netcdf
+from .verdicts import AtMost, Measurement, SameSet
 
 #: the paper's eight maximisers of Fig. 3, (phi_2, phi_3) [deg]
 PAPER_FIG3_MAXIMA = {
@@ -77,20 +78,22 @@ def fig2(run) -> list[Record]:
             image=img,
             data=data,
             claims=[
-                Claim(
+                claim(
                     "max det J",
                     "4",
                     f"{fmt(surf.max_det)} (closed form), {fmt(grid_max)} "
                     f"(181 x 181 grid), {fmt(num.det)} (multi-start BFGS)",
-                    verdict(abs(grid_max - 4.0) < 1e-9 and abs(num.det - 4.0) < 1e-9),
+                    AtMost(1e-9, quantity="max |det - 4| of grid and BFGS"),
                     [surf.max_det, grid_max, num.det],
+                    judged=max(abs(grid_max - 4.0), abs(num.det - 4.0)),
                 ),
-                Claim(
+                claim(
                     "maximiser |phi_1 - phi_2|",
                     "pi/2 (90 deg)",
                     f"{fmt(np.rad2deg(dphi))} deg (grid), {fmt(num_sep)} deg (BFGS)",
-                    verdict(abs(np.rad2deg(dphi) - 90) < 1e-6 and abs(num_sep - 90) < 1e-3),
+                    AtMost(1e-3, quantity="max |separation - 90| of grid and BFGS", unit="deg"),
                     [float(np.rad2deg(dphi)), float(num_sep)],
+                    judged=max(abs(np.rad2deg(dphi) - 90), abs(num_sep - 90)),
                 ),
             ],
             params={"c0": 2.0, "d0": 1.0, "grid": 181},
@@ -126,21 +129,23 @@ def fig3(run) -> list[Record]:
             image=img,
             data=data,
             claims=[
-                Claim(
+                claim(
                     "max det J",
                     "9",
                     f"{fmt(surf.max_det)} (closed form), {fmt(grid_max)} "
                     f"(grid), {fmt(num.det)} (BFGS)",
-                    verdict(abs(grid_max - 9.0) < 1e-9 and abs(num.det - 9.0) < 1e-9),
+                    AtMost(1e-9, quantity="max |det - 9| of grid and BFGS"),
                     [surf.max_det, grid_max, num.det],
+                    judged=max(abs(grid_max - 9.0), abs(num.det - 9.0)),
                 ),
-                Claim(
+                claim(
                     "maximisers {phi_2, phi_3} in (0, 360) deg",
                     "{60,120}, {60,300}, {120,60}, {120,240}, {240,120}, {240,300}, "
                     "{300,60}, {300,240}",
                     f"{len(inner)} pairs: {listed}",
-                    verdict(inner == PAPER_FIG3_MAXIMA),
+                    SameSet(quantity="the set of grid maximisers"),
                     sorted(inner),
+                    judged=(sorted(inner), sorted(PAPER_FIG3_MAXIMA)),
                 ),
             ],
             params={"c0": 2.0, "d0": 1.0, "grid": 181},
@@ -190,18 +195,18 @@ def crlb_map(run) -> list[Record]:
             data=data,
             group="extra",
             claims=[
-                Claim(
+                claim(
                     "start geometry: sqrt(tr CRLB) at the emitter, one step",
                     "'poor initial deployment' (sec. VI-C)",
                     f"{fmt(at_true)} m",
-                    "info",
+                    Measurement("the paper gives no number for its start geometry"),
                     at_true,
                 ),
-                Claim(
+                claim(
                     "same ranges at the optimal angles (DESIGN 5)",
                     "-",
                     f"{fmt(at_opt)} m ({fmt(at_true / at_opt)} x better)",
-                    "info",
+                    Measurement(),
                     [at_opt, at_true / at_opt],
                 ),
             ],
@@ -286,25 +291,29 @@ def efficiency(run) -> list[Record]:
             data=data,
             group="extra",
             claims=[
-                Claim(
+                claim(
                     "ML (mean bearings) RMSE / CRLB without variance term",
                     "ML reaches the bound [4]",
                     ", ".join(fmt(v) for v in ml_b),
-                    verdict(
-                        bool(np.all(np.abs(ml_b - 1) < tol)),
-                        partly=bool(np.any(np.abs(ml_b - 1) < tol)),
+                    AtMost(
+                        tol,
+                        partly=2 * tol,
+                        quantity="max over ranges of |RMSE / CRLB - 1| (3 s.e.)",
                     ),
                     ml_b,
+                    judged=float(np.max(np.abs(ml_b - 1))),
                 ),
-                Claim(
+                claim(
                     "ML (full statistics) RMSE / CRLB with variance term",
-                    "-",
+                    "- (DESIGN 4: the scatter-aware ML reaches the bound with the variance term)",
                     ", ".join(fmt(v) for v in ml_f),
-                    verdict(
-                        bool(np.all(np.abs(ml_f - 1) < tol)),
-                        partly=bool(np.any(np.abs(ml_f - 1) < tol)),
+                    AtMost(
+                        tol,
+                        partly=2 * tol,
+                        quantity="max over ranges of |RMSE / CRLB - 1| (3 s.e.)",
                     ),
                     ml_f,
+                    judged=float(np.max(np.abs(ml_f - 1))),
                 ),
             ],
             params={

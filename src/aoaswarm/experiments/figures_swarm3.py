@@ -7,10 +7,11 @@ from __future__ import annotations
 
 import numpy as np
 
-from .figures_base import Claim, Record, verdict
+from .figures_base import Record, claim
 from .figures_common import fmt, geo_mean, median_error
 from .figures_learning import dcag_model
 from .figures_sim import _CAP13, CRTO_DELAY_S, _paths_panel, _ranges, _rmse_panel, _sim_params
+from .verdicts import AtLeast, AtMost, Measurement
 
 
 # -- Fig. 13 ----------------------------------------------------------------------------------
@@ -72,7 +73,7 @@ def fig13(run) -> list[Record]:
                 notes=notes if letter == "a" else [],
                 params=_sim_params(dc, shown_run=int(dc.run_index[b])),
                 claims=[
-                    Claim(
+                    claim(
                         "final geometry",
                         paper,
                         f"ranges {', '.join(fmt(v) for v in r)} m "
@@ -82,21 +83,24 @@ def fig13(run) -> list[Record]:
                             for p, v in zip(labs, ang, strict=True)
                         )
                         + " deg",
-                        "info",
+                        Measurement("the shape of one typical run; the next row compares it"),
                         [r, ang],
                     ),
-                    Claim(
+                    claim(
                         "angles vs the closed-form optimum at these ranges (DESIGN 5)",
                         "the paths follow the angle criterion",
                         ", ".join(
                             f"{fmt(v)} vs {fmt(o)}" for v, o in zip(ang, opt_ang, strict=True)
                         )
                         + f" deg ({opt.case})",
-                        verdict(
-                            bool(np.max(np.abs(np.sort(ang) - np.sort(opt_ang))) < 15),
-                            partly=bool(np.max(np.abs(np.sort(ang) - np.sort(opt_ang))) < 30),
+                        AtMost(
+                            15.0,
+                            partly=30.0,
+                            quantity="largest |angle - optimum| (sorted pairs)",
+                            unit="deg",
                         ),
                         [ang, opt_ang],
+                        judged=float(np.max(np.abs(np.sort(ang) - np.sort(opt_ang)))),
                     ),
                 ],
             )
@@ -115,20 +119,40 @@ def fig13(run) -> list[Record]:
             data=data,
             params=_sim_params(dc, crto_solver="fast", crto_delay_s=CRTO_DELAY_S),
             claims=[
-                Claim(
-                    "DCAG lower RMSE than CRTO",
+                claim(
+                    "DCAG lower RMSE than CRTO (undelayed)",
                     "DCAG < CRTO < straight line",
                     "RMSE, geometric mean over the steps: " + txt,
-                    verdict(tails[label] < tails["CRTO"], partly=tails[label] < tails["straight"]),
+                    AtMost(
+                        0.9,
+                        partly=1.1,
+                        quantity="RMSE DCAG / RMSE CRTO (partly: equal within 10 %)",
+                    ),
                     tails,
+                    judged=tails[label] / tails["CRTO"],
                 ),
-                Claim(
+                claim(
+                    f"DCAG lower RMSE than CRTO with its {CRTO_DELAY_S:g} s central delay",
+                    "CRTO's central decision takes 'more than 2 seconds' (sec. IV)",
+                    f"DCAG {fmt(tails[label])} m vs CRTO {CRTO_DELAY_S:g} s delay "
+                    f"{fmt(tails[f'CRTO {CRTO_DELAY_S:g} s delay'])} m "
+                    f"({fmt(tails[label] / tails[f'CRTO {CRTO_DELAY_S:g} s delay'])} x)",
+                    AtMost(0.9, partly=1.1, quantity="RMSE DCAG / RMSE delayed CRTO"),
+                    tails,
+                    judged=tails[label] / tails[f"CRTO {CRTO_DELAY_S:g} s delay"],
+                ),
+                claim(
                     "straight line unstable, decreasing",
                     "straight line worst",
-                    f"straight {fmt(tails['straight'])} m vs best optimized "
-                    f"{fmt(min(tails[label], tails['CRTO']))} m",
-                    verdict(tails["straight"] > max(tails[label], tails["CRTO"])),
+                    f"straight {fmt(tails['straight'])} m vs the worse optimized "
+                    f"{fmt(max(tails[label], tails['CRTO']))} m",
+                    AtLeast(
+                        1.2,
+                        partly=1.0,
+                        quantity="RMSE straight / max(RMSE DCAG, RMSE CRTO)",
+                    ),
                     tails["straight"],
+                    judged=tails["straight"] / max(tails[label], tails["CRTO"]),
                 ),
             ],
         )

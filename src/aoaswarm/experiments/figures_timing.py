@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from .figures_base import Claim, Record, verdict
+from .figures_base import Record, claim
 from .figures_common import figure, fmt, fmt_range, save_png, write_csv
+from .verdicts import AtLeast, AtMost, Measurement, NotComparable
 
 #: the paper's Fig. 13(d) ranges for M = 2..8 on an Intel i7-6500U [s]
 PAPER_DCAG_S = (2.64e-3, 1.65e-2)
@@ -114,32 +115,38 @@ def fig13d(run) -> list[Record]:
                 "(the time depends on the shape only)."
             ],
             claims=[
-                Claim(
+                claim(
                     f"DCAG, M = {m.min()}..{m.max()}",
                     f"{PAPER_DCAG_S[0]:.2e} .. {PAPER_DCAG_S[1]:.2e} s",
                     fmt_range(t_dc, unit="s"),
-                    "info",
+                    NotComparable(
+                        "absolute times of another machine (i7-6500U) and implementation "
+                        "(TensorFlow); the ratio below is compared"
+                    ),
                     t_dc,
                 ),
-                Claim(
+                claim(
                     "CRTO (evolutionary, the paper's heuristic search)",
                     f"{PAPER_CRTO_S[0]} .. {PAPER_CRTO_S[1]} s",
                     fmt_range(ga, unit="s") if ga.size else "not run",
-                    "info",
+                    NotComparable(
+                        "absolute times of another machine and of a search whose population "
+                        "and generations the paper does not give"
+                    ),
                     ga,
                 ),
-                Claim(
+                claim(
                     "CRTO (fast coordinate descent, ours)",
                     "-",
                     fmt_range(fa, unit="s") if fa.size else "not run",
-                    "info",
+                    Measurement(),
                     fa,
                 ),
-                Claim(
+                claim(
                     "DCAG faster than CRTO",
                     "by 2-3 orders of magnitude",
                     f"evolutionary / DCAG = {fmt(ratio)} x (median over M)",
-                    verdict(ratio > 1, partly=False),
+                    AtLeast(100.0, partly=10.0, quantity="median over M of CRTO / DCAG time"),
                     ratio,
                 ),
             ],
@@ -182,19 +189,19 @@ def solvers(run) -> list[Record]:
             data=data,
             params={"states": run.settings.solver_states, "uavs": list(run.settings.timing_uavs)},
             claims=[
-                Claim(
-                    "fast solver: worst relative gap",
-                    "-",
+                claim(
+                    "fast solver: worst relative gap (our own check)",
+                    "- (ours: the fast solver is near-exact)",
                     f"{fmt(gmax)} (exact reference for "
                     f"M = {', '.join(str(r['uavs']) for r in exact)})",
-                    verdict(bool(gmax < 1e-3)),
+                    AtMost(1e-3, partly=1e-2, quantity="worst relative gap f/f* - 1"),
                     gmax,
                 ),
-                Claim(
+                claim(
                     "decision time, fast vs evolutionary",
                     "-",
                     "; ".join(f"M={r['uavs']}: {fmt(r['decision_time_s'])} s" for r in fast),
-                    "info",
+                    Measurement(),
                     [r["decision_time_s"] for r in fast],
                 ),
             ],

@@ -61,8 +61,8 @@ border-bottom:1px solid #d0d7de;padding-bottom:.2em}h3{font-size:1.05em;margin:1
 table{border-collapse:collapse;margin:.5em 0 1em;font-size:.9em;width:100%}
 th,td{border:1px solid #d0d7de;padding:.3em .5em;text-align:left;vertical-align:top}
 th{background:#f6f8fa}td.num{font-variant-numeric:tabular-nums}
-.agrees{background:#dafbe1}.differs{background:#ffebe9}.partly{background:#fff8c5}
-.info{background:#f6f8fa}.ours{color:#8250df;font-weight:600}.paperv{color:#0969da}
+.agrees{background:#dafbe1}.disagrees{background:#ffebe9}.partly{background:#fff8c5}
+.info,.notcomparable{background:#f6f8fa}.crit{font-size:.85em;color:#57606a}.ours{color:#8250df;font-weight:600}.paperv{color:#0969da}
 .changed{color:#cf222e;font-weight:600}
 figure{margin:.6em 0}figure img{max-width:100%;height:auto;border:1px solid #d0d7de}
 figcaption{font-size:.88em;color:#57606a}.warn{background:#fff8c5;border:1px solid #d4a72c;
@@ -188,20 +188,61 @@ def _img(out: Path, name: str | None, alt: str) -> str:
     return f'<img src="data:image/png;base64,{b64}" alt="{_e(alt)}">'
 
 
-def _claims_table(claims, *, with_key: str | None = None) -> str:
+def _cls(verdict: str) -> str:
+    return verdict.replace(" ", "")
+
+
+def rerun_command(task: str, profile: str) -> str:
+    """The one command that reruns the figure task ``task`` at this run's size."""
+    flag = {"tiny": " --tiny", "quick": " --quick"}.get(profile, "")
+    return f"aoaswarm reproduce{flag} --only {task} --out DIR"
+
+
+def _claims_table(claims, *, with_key: str | None = None, profile: str = "quick") -> str:
     if not claims:
         return ""
     head = "<tr>" + ("<th>figure</th>" if with_key else "")
-    head += "<th>quantity</th><th>paper</th><th>ours (this run)</th><th>verdict</th></tr>"
+    head += (
+        "<th>quantity</th><th>paper</th><th>criterion (fixed before the run)</th>"
+        "<th>ours (this run)</th><th>verdict</th>"
+    )
+    head += "<th>data and rerun</th></tr>" if with_key else "</tr>"
     rows = []
     for c in claims:
         key = f"<td><a href='#{_e(c['_key'])}'>{_e(c['_key'])}</a></td>" if with_key else ""
+        link = ""
+        if with_key:
+            data = c.get("_data")
+            d = f"<a href='{_e(data)}'>{_e(data)}</a><br>" if data else ""
+            cmd = rerun_command(c.get("_task") or c["_key"], profile)
+            link = f"<td class='small'>{d}<code>{_e(cmd)}</code></td>"
         rows.append(
-            f"<tr class='{_e(c['verdict'])}'>{key}<td>{_e(c['what'])}</td>"
-            f"<td class='paperv'>{_e(c['paper'])}</td><td class='num'>{_e(c['ours'])}</td>"
-            f"<td>{_e(c['verdict'])}</td></tr>"
+            f"<tr class='{_e(_cls(c['verdict']))}'>{key}<td>{_e(c['what'])}</td>"
+            f"<td class='paperv'>{_e(c['paper'])}</td>"
+            f"<td class='crit'>{_e(c.get('criterion', ''))}</td>"
+            f"<td class='num'>{_e(c['ours'])}</td>"
+            f"<td>{_e(c['verdict'])}</td>{link}</tr>"
         )
     return f"<table>{head}{''.join(rows)}</table>"
+
+
+def verdict_counts(records) -> dict:
+    """Counts of the verdicts of the paper's claims (every group but ``extra``), of our own
+    checks (``extra``) and of the measurement rows (``info``)."""
+    from .verdicts import INFO, VERDICTS
+
+    paper = {v: 0 for v in VERDICTS}
+    own = {v: 0 for v in VERDICTS}
+    info = 0
+    for r in records:
+        for c in r["claims"]:
+            if c["verdict"] == INFO:
+                info += 1
+            elif r.get("group") == "extra":
+                own[c["verdict"]] += 1
+            else:
+                paper[c["verdict"]] += 1
+    return {"paper": paper, "own": own, "info": info}
 
 
 def _kv_table(d: dict) -> str:
@@ -215,13 +256,13 @@ def _kv_table(d: dict) -> str:
     return f"<table class='small'>{rows}</table>"
 
 
-def _record(out: Path, r: dict) -> str:
+def _record(out: Path, r: dict, profile: str = "quick") -> str:
     parts = [f"<section id='{_e(r['key'])}'><h3>{_e(r['title'])}</h3>"]
     parts.append(
         f"<figure>{_img(out, r.get('image'), r['title'])}"
-        f"<figcaption><b>Paper's caption:</b> {_e(r['caption'])}</figcaption></figure>"
+        f"<figcaption><b>Caption:</b> {_e(r['caption'])}</figcaption></figure>"
     )
-    parts.append(_claims_table(r["claims"]))
+    parts.append(_claims_table(r["claims"], profile=profile))
     for n in r.get("notes") or []:
         parts.append(f"<p class='small'>{_e(n)}</p>")
     if r.get("params"):
@@ -232,7 +273,8 @@ def _record(out: Path, r: dict) -> str:
     if r.get("data"):
         parts.append(
             f"<p class='small'>data: <a href='{_e(r['data'])}'>{_e(r['data'])}</a>"
-            f" &middot; {r.get('seconds', 0):.1f} s</p>"
+            f" &middot; {r.get('seconds', 0):.1f} s &middot; rerun: "
+            f"<code>{_e(rerun_command(r.get('task') or r['key'], profile))}</code></p>"
         )
     parts.append("</section>")
     return "".join(parts)
@@ -265,6 +307,46 @@ def _errata(checks: dict) -> str:
     return f"<ol style='list-style:none;padding-left:0'>{''.join(items)}</ol>"
 
 
+_SAFETY_INTRO = (
+    "The constraints of eqs. 39-43 checked on the true paths (DESIGN section 12), per planner "
+    "and scenario."
+)
+_GENERALITY_INTRO = (
+    "The DCAG models that flew and their envelopes (DESIGN section 13): a model flies only "
+    "inside the envelope its labels were made for."
+)
+
+
+def _section(out: Path, recs, group: str, title: str, profile: str, intro: str) -> str:
+    mine = [r for r in recs if r.get("group") == group]
+    body = f"<h2 id='{group}'>{_e(title)}</h2><p class='small'>{_e(intro)}</p>"
+    if not mine:
+        return body + (
+            f"<p class='warn'>No {_e(group)} task ran in this reproduction "
+            f"(<code>{_e(rerun_command(group, profile))}</code>).</p>"
+        )
+    return body + "".join(_record(out, r, profile) for r in mine)
+
+
+def _findings(manifest: dict) -> str:
+    from .findings import findings
+
+    items = []
+    for f in findings(manifest):
+        nums = "".join(f"<li>{_e(n)}</li>" for n in [*f.numbers, *f.this_run])
+        tests = "".join(f"<li><code>{_e(t)}</code></li>" for t in f.tests)
+        src = f"<p class='small'>Measured: {_e(f.source)}</p>" if f.source else ""
+        items.append(
+            f"<section id='finding-{_e(f.key)}' class='finding'><h3>{_e(f.title)}</h3>"
+            f"<p>{_e(f.statement)}</p><ul>{nums}</ul>{src}"
+            f"<p class='small'>Shown by:</p><ul class='small'>{tests}</ul></section>"
+        )
+    return (
+        "<h2 id='findings'>Findings</h2><p class='small'>Where the paper does not hold or "
+        "needed a correction, with the number and the test that shows it.</p>" + "".join(items)
+    )
+
+
 def render(manifest: dict, out) -> str:
     """The report page (HTML text) of a manifest whose files are in ``out``."""
     out = Path(out)
@@ -273,10 +355,10 @@ def render(manifest: dict, out) -> str:
     claims = []
     for r in recs:
         for c in r["claims"]:
-            claims.append({**c, "_key": r["key"]})
-    counts = {
-        v: sum(c["verdict"] == v for c in claims) for v in ("agrees", "partly", "differs", "info")
-    }
+            claims.append({**c, "_key": r["key"], "_data": r.get("data"), "_task": r.get("task")})
+    counts = verdict_counts(recs)
+    pc, oc = counts["paper"], counts["own"]
+    profile = s["profile"]
     m = manifest.get("machine", {})
     body = [
         f"<h1>aoaswarm: reproduction of the paper</h1>"
@@ -288,8 +370,12 @@ def render(manifest: dict, out) -> str:
         f"<p>Profile <b>{_e(s['profile'])}</b>, {_e(s['runs'])} Monte Carlo runs per closed-loop "
         f"figure, seed {_e(s['seed'])}; started {_e(manifest['started'])}, run time "
         f"<b>{manifest['seconds']:.1f} s</b> on {_e(m.get('cpu', '?'))} ({_e(m.get('cores', '?'))} "
-        f"cores). Claims: {counts['agrees']} agree, {counts['partly']} partly, "
-        f"{counts['differs']} differ, {counts['info']} for information.</p>"
+        f"cores).</p><p id='verdicts'><b>Paper claims: {pc['agrees']} agree, {pc['partly']} "
+        f"partly, {pc['disagrees']} disagree, {pc['not comparable']} not comparable.</b> "
+        f"Checks of our own (beyond the paper): {oc['agrees']} agree, {oc['partly']} partly, "
+        f"{oc['disagrees']} disagree. {counts['info']} further rows are measurements "
+        "without a paper claim. Each verdict follows the criterion printed beside it, fixed "
+        "in the code before the run (aoaswarm.experiments.verdicts).</p>"
     )
     from .reproduce import PROFILES
 
@@ -318,15 +404,19 @@ def render(manifest: dict, out) -> str:
         )
     nav = "".join(f"<a href='#{_e(r['key'])}'>{_e(r['key'])}</a>" for r in recs)
     body.append(
-        f"<nav class='small'>{nav}<a href='#parameters'>parameters</a>"
+        f"<nav class='small'>{nav}<a href='#findings'>findings</a><a href='#safety'>safety"
+        f"</a><a href='#generality'>generality</a><a href='#parameters'>parameters</a>"
         f"<a href='#errata'>errata</a><a href='#versions'>versions</a></nav>"
     )
     body.append("<h2 id='summary'>Paper claims beside our measurements</h2>")
-    body.append(_claims_table(claims, with_key="figure"))
+    body.append(_claims_table(claims, with_key="figure", profile=profile))
+    body.append(_findings(manifest))
     body.append("<h2 id='figures'>Figures and tables of the paper</h2>")
-    body += [_record(out, r) for r in recs if r.get("group") != "extra"]
+    body += [_record(out, r, profile) for r in recs if r.get("group", "paper") == "paper"]
+    body.append(_section(out, recs, "safety", "Safety", profile, _SAFETY_INTRO))
+    body.append(_section(out, recs, "generality", "Generality", profile, _GENERALITY_INTRO))
     body.append("<h2 id='extras'>Beyond the paper</h2>")
-    body += [_record(out, r) for r in recs if r.get("group") == "extra"]
+    body += [_record(out, r, profile) for r in recs if r.get("group") == "extra"]
     body.append(
         "<h2 id='parameters'>Parameters</h2><p class='small'>From the scenario objects "
         "of this run. <span class='paperv'>paper</span>: given by the paper; "

@@ -35,8 +35,8 @@ from .figures_base import (
     Record,
     Run,
     Settings,
+    claim,
     settings_for,
-    verdict,
 )
 
 
@@ -61,6 +61,8 @@ FIGURES: dict[str, tuple[str, Callable[[Run], list[Record]]]] = {
     "fig12": ("2 UAVs: DCAG paths, angles, straight line, RMSE", _task("figures_sim", "fig12")),
     "fig13": ("3 UAVs: path shapes, RMSE, compute time", _task("figures_swarm3", "fig13")),
     "fig14": ("3 UAVs in wind", _task("figures_sim", "fig14")),
+    "safety": ("safety: constraints on the true paths", _task("figures_safety", "safety")),
+    "generality": ("generality: DCAG models and envelopes", _task("figures_safety", "generality")),
     "crlb_map": ("extra: CRLB map", _task("figures_static", "crlb_map")),
     "efficiency": ("extra: estimator efficiency", _task("figures_static", "efficiency")),
     "solvers": ("extra: CRTO solver comparison", _task("figures_timing", "solvers")),
@@ -171,6 +173,7 @@ def reproduce(settings: Settings, out, *, progress: bool = True) -> dict:
             dt = time.perf_counter() - t0
             for r in recs:
                 r.seconds = r.seconds or dt / max(len(recs), 1)
+                r.task = r.task or key
             records.extend(recs)
             tasks.append({"key": key, "status": "done", "seconds": dt})
             current = None
@@ -247,7 +250,7 @@ __all__ = [
     "Record",
     "Run",
     "Settings",
+    "claim",
     "reproduce",
     "settings_for",
-    "verdict",
 ]

@@ -51,3 +51,55 @@ def _position_crlb_trace(J) -> np.ndarray:
         inv = np.linalg.inv(J[ok])
         out[ok] = inv[:, 0, 0] + inv[:, 1, 1]
     return out
+
+
+def estimator_variance_term(scenario: Scenario) -> bool:
+    """Whether the scenario's in-loop estimator uses the information of the variance term.
+
+    Only the estimators that take the scatter of the N samples (DESIGN section 4: EKF, PLKF
+    or ML with ``estimator.scatter``, the variance term in the noise model, N >= 2) reach
+    the bound *with* the variance term; ML or an EKF on mean bearings reach the bound
+    without it. Same rule as :attr:`aoaswarm.sim.estimation.LoopEstimator.uses_scatter`.
+    """
+    from .estimation import LoopEstimator
+
+    return LoopEstimator(scenario).uses_scatter
+
+
+def bound_along_paths(result, *, variance_term: bool) -> np.ndarray:
+    r"""CRLB bound :math:`(\frac1B\sum_b \operatorname{tr} J_{acc,b}(t)^{-1})^{1/2}` at
+    ``t = 0..K`` along the true paths of ``result``, with or without the variance term.
+
+    Recomputes what the simulator records (:class:`TruthBound`, the same prior and
+    emitter motion) for the information of the estimator in question:
+    ``variance_term=result.scenario.noise.variance_term`` gives
+    ``result.crlb_bound_all()``; ``variance_term=False`` the bound a mean-bearing estimator
+    can reach (DESIGN section 4). Returns shape ``(K+1,)`` [m].
+    """
+    sc = result.scenario
+    noise = sc.noise_model()
+    pos = np.asarray(result.positions, dtype=np.float64)
+    emitter = np.asarray(result.emitter, dtype=np.float64)
+    B, K1 = pos.shape[:2]
+    tb = TruthBound(sc, B)
+    tr = np.empty((B, K1))
+    for t in range(K1):
+        C, X, Y = fisher.information_sums(
+            pos[:, t],
+            emitter[:, t],
+            noise,
+            samples=sc.noise.samples,
+            variance_term=bool(variance_term),
+            check=False,
+        )
+        tr[:, t] = tb.add(fisher.fim_from_sums(C, X, Y))
+    return np.sqrt(np.mean(tr, axis=0))
+
+
+def estimator_bound(result) -> tuple[np.ndarray, bool]:
+    """The bound of the estimator that flew ``result`` at steps ``1..K`` and whether it
+    holds the variance term: ``(bound (K,), variance_term)``."""
+    vt = bool(result.scenario.noise.variance_term) and estimator_variance_term(result.scenario)
+    if vt == bool(result.scenario.noise.variance_term):
+        return np.asarray(result.crlb_bound), vt
+    return bound_along_paths(result, variance_term=vt)[1:], vt

@@ -226,6 +226,7 @@ def train_variant(dataset, variant: Variant, *, generations: int, seed: int) -> 
     seconds = time.perf_counter() - t0
     rows = {"variant": variant.name, "generations": generations, "seconds": seconds}
     rows["popsize"] = variant.popsize
+    rows["fitness_rows"] = None if variant.adam else variant.fitness_rows
     from ..core.angles import dual_decode
 
     for split, f, ds in (("train", ftr, tr), ("test", fte, te)):
@@ -304,6 +305,8 @@ def main(argv=None) -> int:
     p.add_argument("--only", nargs="*", default=None, help="variant names to run")
     p.add_argument("--ambiguity-rows", type=int, default=1500)
     p.add_argument("--cache", default=None, help="folder for the labelled data sets")
+    p.add_argument("--fitness-rows", type=int, default=4096, help="CMA-ES fitness rows")
+    p.add_argument("--no-diagnostics", action="store_true", help="skip the label statistics")
     a = p.parse_args(argv)
     log = lambda s: print(f"[paper_training] {s}", file=sys.stderr, flush=True)  # noqa: E731
     t0 = time.perf_counter()
@@ -318,19 +321,30 @@ def main(argv=None) -> int:
         "settings": vars(a),
         "quantization_floor_deg": {"73": quantization_floor(73), "361": quantization_floor(361)},
         "label_73_vs_361_deg": label_floor_measured(coarse, fine),
+        "label_73_vs_361_median_deg": float(
+            np.median(np.rad2deg(np.abs(np.angle(np.exp(1j * (coarse.labels - fine.labels))))))
+        ),
         "spot_check_73": coarse.metadata["spot_check"],
     }
-    amb = coarse.subset(np.arange(min(a.ambiguity_rows, coarse.n_configs)))
-    report["ambiguity_73"] = label_ambiguity(amb, ctx)
-    log(f"ambiguity {report['ambiguity_73']}")
-    keep = fine.subset(np.arange(fine.n_configs))
-    report["regret_keep_heading"] = criterion_regret(keep, keep.headings, ctx)
-    log(f"regret of keeping the heading: {report['regret_keep_heading']:.3g}")
+    if not a.no_diagnostics:
+        amb = coarse.subset(np.arange(min(a.ambiguity_rows, coarse.n_configs)))
+        report["ambiguity_73"] = label_ambiguity(amb, ctx)
+        log(f"ambiguity {report['ambiguity_73']}")
+        keep = fine.subset(np.arange(fine.n_configs))
+        report["regret_keep_heading"] = criterion_regret(keep, keep.headings, ctx)
+        report["regret_label73_vs_361"] = criterion_regret(fine, coarse.labels, ctx)
+        log(f"regret of keeping the heading: {report['regret_keep_heading']:.3g}")
+    fr = a.fitness_rows
     variants = [
-        (Variant("baseline (73 headings, raw angles, default popsize)"), coarse),
-        (Variant("361-heading labels"), fine),
-        (Variant("361 + angles / pi", angle_scale=np.pi), fine),
-        (Variant("361 + angles / pi + popsize 96", angle_scale=np.pi, popsize=96), fine),
+        (Variant("baseline (73 headings, raw angles, default popsize)", fitness_rows=fr), coarse),
+        (Variant("361-heading labels", fitness_rows=fr), fine),
+        (Variant("361 + angles / pi", angle_scale=np.pi, fitness_rows=fr), fine),
+        (
+            Variant(
+                "361 + angles / pi + popsize 96", angle_scale=np.pi, popsize=96, fitness_rows=fr
+            ),
+            fine,
+        ),
         (Variant("Adam, same net and loss (diagnostic)", adam=True), fine),
     ]
     rows = []

@@ -49,3 +49,18 @@ def test_a_predictor_of_the_exact_optimum_sits_at_the_quantization_floor():
     assert label_floor_measured(coarse, fine) > 1.0  # the mean: the floor plus the near-ties
     amb = label_ambiguity(coarse.subset(np.arange(50)), ctx)
     assert 0.0 <= amb["share_within_0.001"] <= amb["share_within_0.01"] <= 1.0
+
+
+def test_a_variant_trains_and_reports_both_metrics():
+    """A few CMA-ES generations of the paper's 4 x 12 network: both UAVs, both splits, the
+    deviations in [0, 180] deg, the criterion regret finite (it can be negative: off-grid
+    headings, or headings that break a constraint the labels kept)."""
+    from aoaswarm.experiments.paper_training import Variant, train_variant
+
+    ds, _, _ = make_dataset(60, 37, seed=4)
+    row = train_variant(ds, Variant("t", fitness_rows=40), generations=3, seed=1)
+    for split in ("train", "test"):
+        paper, dec = row[f"{split}_paper_deg"], row[f"{split}_decoded_deg"]
+        assert len(paper) == len(dec) == 2
+        assert all(0 <= p <= 180 for p in paper) and all(0 <= d <= 180 for d in dec)
+    assert np.isfinite(row["test_criterion_regret"])

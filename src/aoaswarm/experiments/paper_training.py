@@ -206,9 +206,8 @@ def _deviation(out, labels) -> tuple[float, float]:
 
 def train_variant(dataset, variant: Variant, *, generations: int, seed: int) -> dict:
     """Train both UAVs' paper networks under ``variant``; held-out deviations per UAV."""
-    from ..learning import PolicySpec
+    from ..learning import PolicySpec, targets
     from ..learning.base import MLPWeights, mlp_forward
-    from ..learning.features import targets
     from ..sim import preset
 
     ctx = preset("paper-2uav").planning_context()

@@ -298,6 +298,14 @@ class Run:
         self.used_scenarios.setdefault(name, sc)
         return sc.with_updates(changes) if changes else sc
 
+    def _sim_key(self, scenario, planner: str, options: dict | None):
+        opts = dict(options or {})
+        return (scenario.to_json(), planner, json.dumps(opts, sort_keys=True, default=str))
+
+    def has_simulation(self, scenario, planner: str, options: dict | None = None) -> bool:
+        """Whether :meth:`simulate` already ran this scenario and planner in this run."""
+        return self._sim_key(scenario, planner, options) in self._sims
+
     def simulate(self, scenario, planner: str, options: dict | None = None, *, label: str = ""):
         """Closed-loop Monte Carlo of ``scenario`` with a planner given by name (cached).
 
@@ -306,7 +314,7 @@ class Run:
         the chunks are merged with :func:`aoaswarm.sim.merge_results` (identical numbers).
         """
         opts = dict(options or {})
-        key = (scenario.to_json(), planner, json.dumps(opts, sort_keys=True, default=str))
+        key = self._sim_key(scenario, planner, options)
         if key in self._sims:
             return self._sims[key]
         s = self.settings

@@ -95,13 +95,18 @@ def safety(run) -> list[Record]:
     for label, (name, upd) in SCENARIOS.items():
         sc = run.scenario(name).with_updates(upd) if upd else run.scenario(name)
         m = len(sc.swarm.start)
+        full = sc
         for planner in PLANNERS:
+            sc = full
             opts = None
             if planner == "dcag":
                 opts, n = _dcag_options(run, m)
                 if opts is None:
                     notes.extend(n)
                     continue
+            if not run.has_simulation(sc, planner, opts):
+                # not flown by a figure of this run: a quarter of the runs (time budget)
+                sc = sc.with_updates(runs=max(4, sc.runs // 4))
             res = run.simulate(sc, planner, opts, label=f"{planner} {label}")
             summ, src = safety_summary(res)
             sources.add(src)
@@ -149,6 +154,10 @@ def safety(run) -> list[Record]:
                 judged=r["violating_run_steps"],
             )
         )
+    notes.append(
+        "Rows flown by a figure of this run reuse its simulations; the others fly a quarter "
+        "of the Monte Carlo runs (column runs)."
+    )
     notes.append(
         "Metrics source: " + ", ".join(sorted(sources)) + ". Violation: a true range below R_l "
         "or above R_h, or a pair closer than c_l or farther than c_h, by more than 1 m "

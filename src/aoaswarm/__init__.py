@@ -14,6 +14,7 @@ from importlib import import_module
 
 from .core import angles, fisher, noise
 from .core.noise import ConstantNoise, NoiseModel, RangeDependentNoise
+from .errors import InputError
 
 __version__ = "0.1.0"
 
@@ -31,6 +32,7 @@ def __getattr__(name):
 
 __all__ = [
     "ConstantNoise",
+    "InputError",
     "NoiseModel",
     "RangeDependentNoise",
     "__version__",

@@ -25,7 +25,8 @@ def test_crlb_json_matches_the_library(capsys):
     got = run_json(
         capsys, ["crlb", "--sensors", *UAVS, "--emitter", "0,0", "--samples", "50", "--json"]
     )
-    assert set(got) == {"fim", "crlb", "trace", "det_fim"}
+    assert set(got) == {"fim", "crlb", "trace", "det_fim", "singular", "why"}
+    assert got["singular"] is False and got["why"] is None
     s = np.array([[-9600, -5000], [-10000, -5000], [-10000, -5400]], float)
     noise = RangeDependentNoise()
     np.testing.assert_allclose(got["fim"], fisher.fim(s, [0, 0], noise, samples=50), rtol=1e-15)

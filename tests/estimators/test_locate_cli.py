@@ -38,7 +38,8 @@ def test_json_output_matches_library(method, capsys):
     rc, out, err = _run(_args(z, "--method", method, "--samples", "50", "--json"), capsys)
     assert rc == 0 and err == ""
     obj = json.loads(out)
-    assert set(obj) == {"x", "cov", "success", "method", "n_iter"}
+    assert set(obj) == {"x", "cov", "success", "method", "n_iter", "degenerate", "why"}
+    assert obj["degenerate"] is False and obj["why"] is None
     assert obj["method"] == method and obj["success"] is True
     assert isinstance(obj["n_iter"], int)
     f = {"ple": ple, "bc_ple": bc_ple, "wiv": wiv, "ml": ml}[method]

@@ -11,11 +11,15 @@ import sys
 import numpy as np
 
 from .._jsonutil import jsonable
+from ..errors import InputError
 
 
-class UsageError(ValueError):
+class UsageError(InputError):
     """Bad command-line input; printed as one line, exit status 2."""
 
+
+#: largest coordinate [m] accepted on the command line (squares stay far from overflow)
+MAX_COORDINATE_M = 1e9
 
 #: values such as "-9600,-5000" or "-1.5e3,2" are values, not options
 _NEGATIVE_VALUE = re.compile(r"^-(\d|\.\d)[\d.,eE+-]*$")
@@ -33,15 +37,33 @@ class Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def parse_positive(text: str, option: str, *, integer: bool = False):
-    """Parse a positive number (or integer); errors name ``option``."""
+#: largest value of a positive number / count typed on the command line
+MAX_POSITIVE = 1e12
+MAX_COUNT = 10**9
+
+
+def _one_value(text, option: str) -> str:
+    # argparse hands "--opt=--" over as a list
+    if not isinstance(text, str):
+        raise UsageError(f"{option}: expected one value, got {text!r}")
+    return text
+
+
+def parse_positive(text: str, option: str, *, integer: bool = False, unit: str = ""):
+    """Parse a finite positive number <= 1e12 (or integer in 1..1e9); errors name ``option``
+    and ``unit``."""
+    u = f" [{unit}]" if unit else ""
+    text = _one_value(text, option)
     try:
         v = int(text) if integer else float(text)
     except ValueError:
         kind = "a positive integer" if integer else "a number"
-        raise UsageError(f"{option}: expected {kind}, got {text!r}") from None
+        raise UsageError(f"{option}: expected {kind}{u}, got {text!r}") from None
     if not math.isfinite(v) or v <= 0:
-        raise UsageError(f"{option}: must be positive, got {text!r}")
+        raise UsageError(f"{option}: must be finite and positive{u}, got {text!r}")
+    if v > (MAX_COUNT if integer else MAX_POSITIVE):
+        top = f"{MAX_COUNT:g}" if integer else f"{MAX_POSITIVE:g}"
+        raise UsageError(f"{option}: must be at most {top}{u}, got {text!r}")
     return v
 
 
@@ -72,15 +94,15 @@ def noise_from_args(args):
     from ..core.noise import RangeDependentNoise
 
     return RangeDependentNoise(
-        a=parse_positive(args.a, "--a"),
-        snr0=parse_positive(args.snr0, "--snr0"),
-        r0=parse_positive(args.r0, "--r0"),
+        a=parse_positive(args.a, "--a", unit="path-loss constant, dimensionless"),
+        snr0=parse_positive(args.snr0, "--snr0", unit="linear SNR"),
+        r0=parse_positive(args.r0, "--r0", unit="m"),
     )
 
 
 def parse_point(text: str, *, option: str) -> tuple[float, float]:
     """Parse ``"X,Y"`` into two finite floats; errors name ``option``."""
-    parts = text.split(",")
+    parts = _one_value(text, option).split(",")
     if len(parts) != 2:
         raise UsageError(f"{option}: expected X,Y, got {text!r}")
     try:
@@ -89,6 +111,10 @@ def parse_point(text: str, *, option: str) -> tuple[float, float]:
         raise UsageError(f"{option}: malformed number in {text!r}") from None
     if not (math.isfinite(x) and math.isfinite(y)):
         raise UsageError(f"{option}: coordinates must be finite, got {text!r}")
+    if max(abs(x), abs(y)) > MAX_COORDINATE_M:
+        raise UsageError(
+            f"{option}: coordinates must lie within +-{MAX_COORDINATE_M:g} m, got {text!r}"
+        )
     return x, y
 
 
@@ -99,6 +125,7 @@ def parse_points(texts, *, option: str) -> np.ndarray:
 
 def parse_floats(text: str, *, option: str) -> np.ndarray:
     """Parse ``"a,b,c"`` into finite floats."""
+    text = _one_value(text, option)
     try:
         vals = np.array([float(p) for p in text.split(",")], dtype=np.float64)
     except ValueError:

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from ._common import (
+    MAX_COORDINATE_M,
     UsageError,
     add_noise_options,
     emit_json,
@@ -100,8 +101,18 @@ def run_crlb(args) -> int:
     P = fisher.crlb_of(J)
     trace = float(fisher.criterion_of(J, "trace"))
     det = float(max(fisher.det_of(J), 0.0))
+    why = None if math.isfinite(trace) else singular_why(sensors, emitter)
     if args.json:
-        emit_json({"fim": J, "crlb": P, "trace": trace, "det_fim": det})
+        emit_json(
+            {
+                "fim": J,
+                "crlb": P,
+                "trace": trace,
+                "det_fim": det,
+                "singular": why is not None,
+                "why": why,
+            }
+        )
         return 0
     rmse = math.sqrt(trace) if math.isfinite(trace) else math.inf
     sys.stdout.write(
@@ -111,17 +122,40 @@ def run_crlb(args) -> int:
         f"tr CRLB = {trace:.6g} m^2 (RMSE bound {rmse:.6g} m)\n"
         f"det FIM = {det:.6g}\n"
     )
-    if not math.isfinite(trace):
-        sys.stdout.write("singular information: the geometry cannot localise the emitter\n")
+    if why is not None:
+        sys.stderr.write(f"aoaswarm crlb: singular information matrix: {why}\n")
     return 0
+
+
+def singular_why(sensors, emitter) -> str:
+    """Why the Fisher information of ``sensors`` (M, 2) about ``emitter`` (2,) is singular."""
+    d = np.asarray(emitter)[None, :] - sensors
+    phi = np.arctan2(d[:, 1], d[:, 0])
+    distinct = np.unique(sensors, axis=0).shape[0]
+    if distinct == 1:
+        return (
+            "one sensor position: a single line of bearing does not fix the range along it "
+            "(the FIM has rank 1; the CRLB is infinite)"
+        )
+    if np.all(np.abs(np.sin(phi - phi[0])) <= 1e-9):
+        return (
+            "the sensors and the emitter are collinear: every line of bearing is the same "
+            "line, so the position along it is not observable (the FIM has rank 1)"
+        )
+    return (
+        "the information matrix is numerically singular (det FIM <= 1e-12 (tr FIM)^2 / 4): "
+        "the lines of bearing are nearly parallel or the ranges too large"
+    )
 
 
 def run_geometry(args) -> int:
     from ..core import geometry
 
     ranges = parse_floats(args.ranges, option="--ranges")
-    if np.any(ranges <= 0):
-        raise UsageError(f"--ranges: must be positive, got {args.ranges!r}")
+    if np.any(ranges <= 0) or np.any(ranges > MAX_COORDINATE_M):
+        raise UsageError(
+            f"--ranges: must be positive and at most {MAX_COORDINATE_M:g} [m], got {args.ranges!r}"
+        )
     res = geometry.optimal_angles(
         ranges, noise_from_args(args), variance_term=not args.no_variance_term
     )
@@ -161,9 +195,14 @@ def run_map(args) -> int:
     extent = None
     if args.extent is not None:
         extent = parse_floats(args.extent, option="--extent")
-        if extent.shape != (4,) or not (extent[0] < extent[1] and extent[2] < extent[3]):
+        if (
+            extent.shape != (4,)
+            or not (extent[0] < extent[1] and extent[2] < extent[3])
+            or np.any(np.abs(extent) > MAX_COORDINATE_M)
+        ):
             raise UsageError(
-                f"--extent: expected XMIN,XMAX,YMIN,YMAX with min < max, got {args.extent!r}"
+                f"--extent: expected XMIN,XMAX,YMIN,YMAX [m] with min < max, within "
+                f"+-{MAX_COORDINATE_M:g} m, got {args.extent!r}"
             )
     resolution = parse_positive(args.resolution, "--resolution", integer=True)
     if resolution < 2 or resolution > 4000:

@@ -44,6 +44,7 @@ def register(subparsers) -> None:
     )
     p.add_argument("--steps", type=int, help="steps per run (default: the preset's, 200)")
     p.add_argument("--no-sim", action="store_true", help="static analysis only")
+    p.add_argument("--quiet", action="store_true", help="no progress bars on stderr")
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -131,7 +132,9 @@ def run(args) -> int:
     files = _figures(out)
     sims = {}
     if not args.no_sim:
-        sims, sim_files = _simulations(out, runs=args.runs, steps=args.steps, progress=True)
+        sims, sim_files = _simulations(
+            out, runs=args.runs, steps=args.steps, progress=not args.quiet
+        )
         files += sim_files
     if args.json:
         summaries = {name: res.summary(path) for name, (res, path) in sims.items()}

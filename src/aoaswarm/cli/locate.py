@@ -70,6 +70,8 @@ def run(args) -> int:
         "method": args.method,
         "n_iter": int(res.n_iter),
     }
+    why = degenerate_why(sensors, bearings, res)
+    out["degenerate"], out["why"] = why is not None, why
     if args.json:
         emit_json(out)
         return 0
@@ -80,4 +82,22 @@ def run(args) -> int:
         f"std = ({sd[0]:.3f}, {sd[1]:.3f}) m, success {bool(res.success)} ({res.message}), "
         f"{int(res.n_iter)} iterations\n"
     )
+    if why is not None:
+        sys.stderr.write(f"aoaswarm locate: degenerate geometry: {why}\n")
     return 0
+
+
+def degenerate_why(sensors, bearings, res) -> str | None:
+    """Why the bearings cannot fix the emitter (None when they can)."""
+    from ..estimators._common import DEGENERATE
+
+    if np.unique(sensors, axis=0).shape[0] == 1:
+        return "one sensor position: a single line of bearing does not fix the range along it"
+    if np.all(np.abs(np.sin(bearings - bearings[0])) <= 1e-9):
+        return (
+            "every line of bearing is parallel (collinear sensors and emitter): the position "
+            "along the lines is not determined"
+        )
+    if int(np.max(res.status)) == DEGENERATE or not np.all(np.isfinite(res.x)):
+        return f"the estimator reports a singular or degenerate geometry ({res.message})"
+    return None

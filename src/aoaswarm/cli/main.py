@@ -9,8 +9,13 @@ from __future__ import annotations
 import importlib
 import importlib.util
 import sys
+import traceback
 
-from ._common import Parser, UsageError
+from ..errors import InputError
+from ._common import Parser
+
+#: printed after the traceback of an exception that is not an input error
+BUG_LINE = "this is a bug in aoaswarm, please report it (with the command and the traceback above)"
 
 #: command modules, in the order their commands appear in ``--help``
 COMMAND_MODULES = (
@@ -48,13 +53,36 @@ def main(argv=None) -> int:
         return 2
     try:
         return int(args.func(args) or 0)
-    except (UsageError, ValueError) as exc:
-        msg = str(exc).strip().splitlines()
-        sys.stderr.write(f"aoaswarm {args.command}: error: {' '.join(m.strip() for m in msg)}\n")
-        return 2
+    except InputError as exc:
+        return _input_error(args.command, str(exc))
     except KeyboardInterrupt:
         sys.stderr.write(f"aoaswarm {args.command}: interrupted\n")
         return 130
+    except Exception as exc:
+        if _is_pydantic_error(exc):  # a config built from user input outside the scenario loader
+            return _input_error(args.command, _pydantic_line(exc))
+        traceback.print_exc(file=sys.stderr)
+        sys.stderr.write(f"aoaswarm {args.command}: internal error: {BUG_LINE}\n")
+        return 1
+
+
+def _input_error(command: str, message: str) -> int:
+    """One line on stderr naming the option or field; exit status 2."""
+    msg = " ".join(m.strip() for m in message.strip().splitlines())
+    sys.stderr.write(f"aoaswarm {command}: error: {msg}\n")
+    return 2
+
+
+def _is_pydantic_error(exc: BaseException) -> bool:
+    mod = sys.modules.get("pydantic")
+    return mod is not None and isinstance(exc, mod.ValidationError)
+
+
+def _pydantic_line(exc) -> str:
+    """``field.path: message`` of a pydantic ``ValidationError``'s first error."""
+    e = exc.errors()[0]
+    loc = ".".join(str(p) for p in e["loc"]) or exc.title
+    return f"{loc}: {e['msg'].removeprefix('Value error, ')}"
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from ._validate import as_float_array, positive_int
 from .noise import NoiseModel
 
@@ -46,13 +47,13 @@ DEFAULT_CHUNK = 4096
 
 def _check_noise(noise) -> NoiseModel:
     if not isinstance(noise, NoiseModel):
-        raise ValueError(f"`noise` must be a NoiseModel, got {type(noise).__name__}")
+        raise InputError(f"`noise` must be a NoiseModel, got {type(noise).__name__}")
     return noise
 
 
 def _check_criterion(criterion) -> str:
     if criterion not in CRITERIA:
-        raise ValueError(f"`criterion` must be one of {CRITERIA}, got {criterion!r}")
+        raise InputError(f"`criterion` must be one of {CRITERIA}, got {criterion!r}")
     return criterion
 
 
@@ -61,11 +62,11 @@ def _validated(sensors, emitter, *, check_finite=True):
     s = as_float_array("sensors", sensors, last_dims=(-1, 2), check_finite=check_finite)
     t = as_float_array("emitter", emitter, last_dims=(2,), check_finite=check_finite)
     if s.shape[-2] < 1:
-        raise ValueError(f"`sensors` must hold at least one sensor, got shape {s.shape}")
+        raise InputError(f"`sensors` must hold at least one sensor, got shape {s.shape}")
     try:
         np.broadcast_shapes(s.shape[:-2], t.shape[:-1])
     except ValueError as exc:
-        raise ValueError(
+        raise InputError(
             f"batch shapes of `sensors` {s.shape[:-2]} and `emitter` {t.shape[:-1]} "
             "do not broadcast"
         ) from exc
@@ -83,7 +84,7 @@ def _raise_on_emitter(r2, *, rows: bool = False, offset: int = 0, batch=None) ->
     if batch is not None:
         lead = [int(i) for i in np.unravel_index(offset + lead[0], batch)] if batch else []
     where = f" (batch index {tuple(lead)})" if lead else ""
-    raise ValueError(
+    raise InputError(
         f"`sensors` index {sensor}{where} lies exactly on the emitter (range 0); "
         "the bearing is undefined"
     )
@@ -248,7 +249,7 @@ def fim(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarray
 def _sym2(J):
     J = np.asarray(J, dtype=np.float64)
     if J.ndim < 2 or J.shape[-2:] != (2, 2):
-        raise ValueError(f"`J` must have shape (..., 2, 2), got {J.shape}")
+        raise InputError(f"`J` must have shape (..., 2, 2), got {J.shape}")
     return J[..., 0, 0], J[..., 0, 1], J[..., 1, 1]
 
 
@@ -387,10 +388,10 @@ def accumulate(fims, *, prior=None, axis: int = -3) -> np.ndarray:
     """
     F = as_float_array("fims", fims, last_dims=(2, 2))
     if F.ndim < 3:
-        raise ValueError(f"`fims` must have shape (..., K, 2, 2), got {F.shape}")
+        raise InputError(f"`fims` must have shape (..., K, 2, 2), got {F.shape}")
     ax = axis - F.ndim if axis >= 0 else axis
     if not (-F.ndim <= ax <= -3):
-        raise ValueError(f"`axis` must name a batch axis before the 2x2 matrix, got {axis}")
+        raise InputError(f"`axis` must name a batch axis before the 2x2 matrix, got {axis}")
     acc = np.cumsum(F, axis=ax)
     if prior is not None:
         P = as_float_array("prior", prior, last_dims=(2, 2))
@@ -399,7 +400,7 @@ def accumulate(fims, *, prior=None, axis: int = -3) -> np.ndarray:
         try:
             acc = acc + P
         except ValueError as exc:
-            raise ValueError(
+            raise InputError(
                 f"`prior` of shape {np.shape(prior)} does not broadcast with `fims` {F.shape}"
             ) from exc
     return acc

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ._validate import as_float_array, positive_int, positive_scalar
 from .angles import wrap_pi
 from .noise import NoiseModel
@@ -103,9 +104,9 @@ def _ranges(ranges, *, batch=False) -> np.ndarray:
     r = as_float_array("ranges", ranges, last_dims=(-1,))
     if (r.ndim != 1 and not batch) or r.shape[-1] < 1:
         want = "(..., M)" if batch else "(M,)"
-        raise ValueError(f"`ranges` must have shape {want} with M >= 1, got {r.shape}")
+        raise InputError(f"`ranges` must have shape {want} with M >= 1, got {r.shape}")
     if np.any(r <= 0):
-        raise ValueError(f"`ranges` must be positive, got {r.tolist()}")
+        raise InputError(f"`ranges` must be positive, got {r.tolist()}")
     return r
 
 
@@ -125,7 +126,7 @@ def receiver_coefficients(ranges, noise, *, variance_term=True):
     """
     r = _ranges(ranges, batch=True)
     if not isinstance(noise, NoiseModel):
-        raise ValueError(f"`noise` must be a NoiseModel, got {type(noise).__name__}")
+        raise InputError(f"`noise` must be a NoiseModel, got {type(noise).__name__}")
     g, h = noise.information_terms(r * r, variance_term=variance_term)
     g = np.asarray(g, dtype=np.float64)
     h = np.zeros_like(g) if h is None else np.asarray(h, dtype=np.float64)
@@ -137,9 +138,9 @@ def _cd(c, d, *, batch=False):
     d = as_float_array("d", d, last_dims=(-1,))
     if (c.ndim != 1 and not batch) or c.shape != d.shape or c.shape[-1] < 1:
         want = "of one shape (..., M)" if batch else "1-D of one length"
-        raise ValueError(f"`c` and `d` must be {want}, got {c.shape} and {d.shape}")
+        raise InputError(f"`c` and `d` must be {want}, got {c.shape} and {d.shape}")
     if np.any(c < np.abs(d)):
-        raise ValueError("`c` must satisfy c_i >= |d_i| (c = g + h, d = h - g, g, h >= 0)")
+        raise InputError("`c` must satisfy c_i >= |d_i| (c = g + h, d = h - g, g, h >= 0)")
     return c, d
 
 
@@ -306,14 +307,14 @@ def uniform_angular_array(m, *, spacing="2pi/M") -> np.ndarray:
     m = positive_int("m", m)
     if spacing == "2pi/M":
         if m < 3:
-            raise ValueError(f"`m` must be >= 3 for spacing 2pi/M, got {m}")
+            raise InputError(f"`m` must be >= 3 for spacing 2pi/M, got {m}")
         step = 2 * np.pi / m
     elif spacing == "pi/M":
         if m < 2:
-            raise ValueError(f"`m` must be >= 2 for spacing pi/M, got {m}")
+            raise InputError(f"`m` must be >= 2 for spacing pi/M, got {m}")
         step = np.pi / m
     else:
-        raise ValueError(f"`spacing` must be '2pi/M' or 'pi/M', got {spacing!r}")
+        raise InputError(f"`spacing` must be '2pi/M' or 'pi/M', got {spacing!r}")
     return step * np.arange(m)
 
 
@@ -353,14 +354,14 @@ def det_surface(m, *, c0=2.0, d0=1.0, n=181) -> DetSurface:
     """
     m = positive_int("m", m)
     if m not in (2, 3):
-        raise ValueError(f"`m` must be 2 or 3 for a surface of two bearings, got {m}")
+        raise InputError(f"`m` must be 2 or 3 for a surface of two bearings, got {m}")
     c0 = positive_scalar("c0", c0)
     d0 = float(d0)
     if not np.isfinite(d0) or abs(d0) > c0:
-        raise ValueError(f"`d0` must be finite with |d0| <= c0, got {d0!r}")
+        raise InputError(f"`d0` must be finite with |d0| <= c0, got {d0!r}")
     n = positive_int("n", n)
     if n < 2:
-        raise ValueError(f"`n` must be >= 2, got {n}")
+        raise InputError(f"`n` must be >= 2, got {n}")
     grid = np.linspace(0.0, 2 * np.pi, n)
     A, B = np.meshgrid(grid, grid)
     if m == 2:
@@ -471,16 +472,16 @@ def numeric_max_det(
         Newton iterations (all starts advance together).
     """
     if (ranges is None) == (c is None and d is None):
-        raise ValueError("give either `ranges` (with `noise`) or `c` and `d`")
+        raise InputError("give either `ranges` (with `noise`) or `c` and `d`")
     if ranges is not None:
         c, d = receiver_coefficients(ranges, noise, variance_term=variance_term)
     elif c is None or d is None:
-        raise ValueError("`c` and `d` must be given together")
+        raise InputError("`c` and `d` must be given together")
     c, d = _cd(c, d, batch=True)
     n_starts = positive_int("n_starts", n_starts)
     max_iter = positive_int("max_iter", max_iter)
     if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"`rng` must be a numpy.random.Generator, got {type(rng).__name__}")
+        raise InputError(f"`rng` must be a numpy.random.Generator, got {type(rng).__name__}")
     batch, m = c.shape[:-1], c.shape[-1]
     cf, df = c.reshape(-1, m), d.reshape(-1, m)
     scale = np.abs(df).sum(axis=-1)

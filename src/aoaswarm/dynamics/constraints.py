@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core._validate import positive_scalar
+from ..errors import InputError
 
 
 @dataclass(frozen=True)
@@ -31,13 +32,24 @@ class Constraints:
 
     def __post_init__(self):
         for name in ("u_max", "r_low", "r_high", "c_low", "c_high"):
-            object.__setattr__(
-                self, name, positive_scalar(name, getattr(self, name), allow_zero=True)
-            )
+            unit = "rad" if name == "u_max" else "m"
+            v = positive_scalar(name, getattr(self, name), allow_zero=True, unit=unit)
+            object.__setattr__(self, name, v)
+        check_turn_limit("u_max", self.u_max)
         if self.r_high <= self.r_low:
-            raise ValueError(f"`r_high` ({self.r_high}) must exceed `r_low` ({self.r_low})")
+            raise InputError(f"`r_high` ({self.r_high}) must exceed `r_low` ({self.r_low})")
         if self.c_high <= self.c_low:
-            raise ValueError(f"`c_high` ({self.c_high}) must exceed `c_low` ({self.c_low})")
+            raise InputError(f"`c_high` ({self.c_high}) must exceed `c_low` ({self.c_low})")
+
+
+def check_turn_limit(name: str, u_max: float) -> float:
+    """A turn limit per step in radians, in (0, pi]; the message gives both units."""
+    if not 0.0 < u_max <= np.pi:
+        raise InputError(
+            f"`{name}` must be a turn limit in (0, pi] rad (0-180 deg), got {u_max!r} rad "
+            f"({np.rad2deg(u_max):.4g} deg); convert degrees with numpy.deg2rad"
+        )
+    return u_max
 
 
 def range_violation(positions, estimate, constraints: Constraints) -> np.ndarray:

@@ -8,6 +8,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.angles import wrap_pi
+from ..errors import InputError
 
 
 def advance(positions, headings, *, speed: float, dt: float) -> np.ndarray:
@@ -36,7 +37,7 @@ def candidate_headings(headings, *, u_max: float, n_headings: int) -> np.ndarray
     ndarray, shape (..., M, n_headings), wrapped to :math:`(-\pi, \pi]`.
     """
     if n_headings < 1:
-        raise ValueError(f"`n_headings` must be >= 1, got {n_headings}")
+        raise InputError(f"`n_headings` must be >= 1, got {n_headings}")
     offsets = np.linspace(-u_max, u_max, n_headings) if n_headings > 1 else np.zeros(1)
     return wrap_pi(np.asarray(headings, dtype=np.float64)[..., None] + offsets)
 

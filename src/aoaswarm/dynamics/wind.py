@@ -27,6 +27,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..core._validate import positive_scalar
+from ..errors import InputError
 
 #: our default Dryden longitudinal scale length [m] (MIL-F-8785C, 1750 ft)
 DEFAULT_SCALE_LENGTH = 533.0
@@ -65,7 +66,7 @@ class DrydenWind:
             object.__setattr__(self, name, positive_scalar(name, getattr(self, name)))
         d = float(self.direction)
         if not np.isfinite(d):
-            raise ValueError(f"`direction` must be finite, got {self.direction!r}")
+            raise InputError(f"`direction` must be finite, got {self.direction!r}")
         object.__setattr__(self, "direction", d)
 
     @property
@@ -103,7 +104,7 @@ def dryden_sequence(wind: DrydenWind, n_steps: int, shape, *, dt: float, rng) ->
     """
     shape = tuple(np.atleast_1d(shape).astype(int)) if np.ndim(shape) else (int(shape),)
     if int(n_steps) < 1:
-        raise ValueError(f"`n_steps` must be >= 1, got {n_steps}")
+        raise InputError(f"`n_steps` must be >= 1, got {n_steps}")
     w = rng.standard_normal((int(n_steps), *shape))
     a = wind.coefficient(dt)
     b = np.sqrt(1.0 - a * a)

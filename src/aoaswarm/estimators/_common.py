@@ -11,6 +11,7 @@ import numpy as np
 from ..core._validate import as_float_array, positive_int
 from ..core.fisher import SINGULAR_RTOL, crlb_of
 from ..core.noise import NoiseModel
+from ..errors import InputError
 
 #: ranges below this [m] are treated as "estimate on the sensor" (bearing undefined)
 MIN_RANGE = 1e-6
@@ -29,7 +30,7 @@ def check_noise(noise, *, required: bool = True) -> NoiseModel | None:
     if noise is None and not required:
         return None
     if not isinstance(noise, NoiseModel):
-        raise ValueError(f"`noise` must be a NoiseModel, got {type(noise).__name__}")
+        raise InputError(f"`noise` must be a NoiseModel, got {type(noise).__name__}")
     return noise
 
 
@@ -41,16 +42,16 @@ def check_inputs(sensors, bearings):
     s = as_float_array("sensors", sensors, last_dims=(-1, 2))
     z = as_float_array("bearings", bearings, last_dims=(-1,))
     if s.shape[-2] < 1:
-        raise ValueError(f"`sensors` must hold at least one sensor, got shape {s.shape}")
+        raise InputError(f"`sensors` must hold at least one sensor, got shape {s.shape}")
     if s.shape[-2] != z.shape[-1]:
-        raise ValueError(
+        raise InputError(
             f"`bearings` has {z.shape[-1]} entries per batch element but `sensors` has "
             f"{s.shape[-2]} sensors (shapes {z.shape} and {s.shape})"
         )
     try:
         batch = np.broadcast_shapes(s.shape[:-2], z.shape[:-1])
     except ValueError as exc:
-        raise ValueError(
+        raise InputError(
             f"batch shapes of `sensors` {s.shape[:-2]} and `bearings` {z.shape[:-1]} "
             "do not broadcast"
         ) from exc
@@ -64,15 +65,15 @@ def check_per_bearing(name: str, value, batch, m: int, *, nonnegative: bool = Tr
     """Validate an optional per-bearing array (weights, scatter), flattened to ``(B, M)``."""
     a = as_float_array(name, value, last_dims=(-1,))
     if a.shape[-1] != m:
-        raise ValueError(f"`{name}` must have shape (..., {m}), got {a.shape}")
+        raise InputError(f"`{name}` must have shape (..., {m}), got {a.shape}")
     try:
         a = np.broadcast_to(a, (*batch, m))
     except ValueError as exc:
-        raise ValueError(
+        raise InputError(
             f"`{name}` of shape {a.shape} does not broadcast to {(*batch, m)}"
         ) from exc
     if nonnegative and np.any(a < 0):
-        raise ValueError(f"`{name}` must be non-negative")
+        raise InputError(f"`{name}` must be non-negative")
     return a.reshape(-1, m)
 
 
@@ -82,7 +83,7 @@ def check_point(name: str, value, batch):
     try:
         x = np.broadcast_to(x, (*batch, 2))
     except ValueError as exc:
-        raise ValueError(
+        raise InputError(
             f"`{name}` of shape {x.shape} does not broadcast to {(*batch, 2)}"
         ) from exc
     return np.array(x.reshape(-1, 2))

@@ -43,6 +43,7 @@ from functools import partial
 import numpy as np
 
 from ..core._validate import as_float_array, positive_int, positive_scalar
+from ..errors import InputError
 from ._common import check_noise
 from .base import FilterState, RecursiveEstimator
 
@@ -84,7 +85,7 @@ class _KalmanFilter(RecursiveEstimator):
 
     def __post_init__(self):
         if self.motion not in MOTIONS:
-            raise ValueError(f"`motion` must be one of {MOTIONS}, got {self.motion!r}")
+            raise InputError(f"`motion` must be one of {MOTIONS}, got {self.motion!r}")
         object.__setattr__(
             self,
             "process_noise",
@@ -105,7 +106,7 @@ class _KalmanFilter(RecursiveEstimator):
         x = as_float_array("x0", x0, last_dims=(n,))
         P = as_float_array("P0", P0, last_dims=(n, n))
         if x.ndim > 2 or P.ndim > 3:
-            raise ValueError(
+            raise InputError(
                 f"`x0` must be (B, {n}) or ({n},) and `P0` (B, {n}, {n}) or ({n}, {n}); "
                 f"got {x.shape} and {P.shape}"
             )
@@ -114,13 +115,13 @@ class _KalmanFilter(RecursiveEstimator):
             x = np.array(np.broadcast_to(x, (B, n)))
             P = np.array(np.broadcast_to(P, (B, n, n)))
         except ValueError as exc:
-            raise ValueError(f"batch sizes of `x0` {x.shape} and `P0` {P.shape} differ") from exc
+            raise InputError(f"batch sizes of `x0` {x.shape} and `P0` {P.shape} differ") from exc
         if not np.allclose(P, np.swapaxes(P, -1, -2), rtol=1e-9, atol=0.0):
-            raise ValueError("`P0` must be symmetric")
+            raise InputError("`P0` must be symmetric")
         try:
             np.linalg.cholesky(P)
         except np.linalg.LinAlgError:
-            raise ValueError("`P0` must be positive definite") from None
+            raise InputError("`P0` must be positive definite") from None
         return KalmanState(x=x, P=P, flags=np.zeros(B, dtype=np.int64))
 
     def predict(self, state: FilterState, dt: float) -> KalmanState:
@@ -185,7 +186,7 @@ class _KalmanFilter(RecursiveEstimator):
         log_s = None
         if scatter is not None:
             if n < 2:
-                raise ValueError("`scatter` needs `samples` >= 2 (one sample has no scatter)")
+                raise InputError("`scatter` needs `samples` >= 2 (one sample has no scatter)")
             log_s, m_s = _check_scatter(scatter, m)
             c_mean, r_log = _log_chi2_moments(n - 1)
         # batch-last working layout: x (n, B), P (n, n, B) make every slice contiguous
@@ -251,11 +252,11 @@ class _KalmanFilter(RecursiveEstimator):
     # ------------------------------------------------------------------ internals
     def _unpack(self, state):
         if not isinstance(state, FilterState):
-            raise ValueError(f"`state` must be a FilterState, got {type(state).__name__}")
+            raise InputError(f"`state` must be a FilterState, got {type(state).__name__}")
         x, P = np.asarray(state.x, dtype=np.float64), np.asarray(state.P, dtype=np.float64)
         n = self.dim
         if x.ndim != 2 or x.shape[1] != n or P.shape != (x.shape[0], n, n):
-            raise ValueError(
+            raise InputError(
                 f"`state` must hold x (B, {n}) and P (B, {n}, {n}) for motion={self.motion!r}; "
                 f"got {x.shape} and {P.shape}"
             )
@@ -295,10 +296,10 @@ def _check_scatter(scatter, m):
     if a.ndim == 1:
         a = a[None]
     if a.ndim != 2 or a.shape[1] != M or a.shape[0] not in (1, B):
-        raise ValueError(f"`scatter` must have shape ({B}, {M}) or ({M},), got {a.shape}")
+        raise InputError(f"`scatter` must have shape ({B}, {M}) or ({M},), got {a.shape}")
     a = np.broadcast_to(a, (B, M))
     if not np.all(np.isfinite(a[m])) or np.any(a[m] < 0):
-        raise ValueError("`scatter` must be finite and non-negative where `mask` is True")
+        raise InputError("`scatter` must be finite and non-negative where `mask` is True")
     use = m & (a > 0)
     return np.log(np.where(use, a, 1.0)), use
 
@@ -308,27 +309,27 @@ def _check_measurements(sensors, bearings, mask, B):
     if s.ndim == 2:
         s = s[None]
     if s.ndim != 3 or s.shape[0] not in (1, B):
-        raise ValueError(f"`sensors` must have shape ({B}, M, 2) or (M, 2), got {s.shape}")
+        raise InputError(f"`sensors` must have shape ({B}, M, 2) or (M, 2), got {s.shape}")
     M = s.shape[1]
     z = np.asarray(bearings, dtype=np.float64)
     if z.ndim == 1:
         z = z[None]
     if z.ndim != 2 or z.shape[1] != M or z.shape[0] not in (1, B):
-        raise ValueError(f"`bearings` must have shape ({B}, {M}) or ({M},), got {z.shape}")
+        raise InputError(f"`bearings` must have shape ({B}, {M}) or ({M},), got {z.shape}")
     z = np.broadcast_to(z, (B, M))
     if mask is None:
         m = np.ones((B, M), dtype=bool)
     else:
         m = np.asarray(mask)
         if m.dtype != bool:
-            raise ValueError(f"`mask` must be boolean, got dtype {m.dtype}")
+            raise InputError(f"`mask` must be boolean, got dtype {m.dtype}")
         if m.ndim == 1:
             m = m[None]
         if m.ndim != 2 or m.shape[1] != M or m.shape[0] not in (1, B):
-            raise ValueError(f"`mask` must have shape ({B}, {M}), got {m.shape}")
+            raise InputError(f"`mask` must have shape ({B}, {M}), got {m.shape}")
         m = np.broadcast_to(m, (B, M))
     if not np.all(np.isfinite(z[m])):
-        raise ValueError("`bearings` contains NaN or inf where `mask` is True")
+        raise InputError("`bearings` contains NaN or inf where `mask` is True")
     z = np.where(m, z, 0.0)
     return np.broadcast_to(s, (B, M, 2)), z, m
 
@@ -395,6 +396,6 @@ def nees(state: FilterState, truth) -> np.ndarray:
     x, P = np.asarray(state.x), np.asarray(state.P)
     k = t.shape[-1]
     if k not in (2, x.shape[-1]):
-        raise ValueError(f"`truth` must have {x.shape[-1]} or 2 components, got {t.shape}")
+        raise InputError(f"`truth` must have {x.shape[-1]} or 2 components, got {t.shape}")
     e = np.broadcast_to(t, (x.shape[0], k)) - x[:, :k]
     return np.einsum("bi,bi->b", e, np.linalg.solve(P[:, :k, :k], e[..., None])[..., 0])

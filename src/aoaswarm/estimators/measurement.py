@@ -23,6 +23,7 @@ import numpy as np
 
 from ..core._validate import as_float_array, positive_int
 from ..core.angles import wrap_pi
+from ..errors import InputError
 from ._common import check_noise
 
 
@@ -81,15 +82,15 @@ def measure(sensors, emitter, noise, *, samples, rng, return_samples=False) -> M
     check_noise(noise)
     n = positive_int("samples", samples)
     if not isinstance(rng, np.random.Generator):
-        raise ValueError(f"`rng` must be a numpy.random.Generator, got {type(rng).__name__}")
+        raise InputError(f"`rng` must be a numpy.random.Generator, got {type(rng).__name__}")
     s = as_float_array("sensors", sensors, last_dims=(-1, 2))
     t = as_float_array("emitter", emitter, last_dims=(2,))
     if s.shape[-2] < 1:
-        raise ValueError(f"`sensors` must hold at least one sensor, got shape {s.shape}")
+        raise InputError(f"`sensors` must hold at least one sensor, got shape {s.shape}")
     try:
         batch = np.broadcast_shapes(s.shape[:-2], t.shape[:-1])
     except ValueError as exc:
-        raise ValueError(
+        raise InputError(
             f"batch shapes of `sensors` {s.shape[:-2]} and `emitter` {t.shape[:-1]} "
             "do not broadcast"
         ) from exc
@@ -98,7 +99,7 @@ def measure(sensors, emitter, noise, *, samples, rng, return_samples=False) -> M
     r2 = d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1]
     if np.any(r2 == 0.0):
         idx = np.argwhere(r2 == 0.0)[0]
-        raise ValueError(
+        raise InputError(
             f"`sensors` index {int(idx[-1])} lies exactly on the emitter (range 0); "
             "the bearing is undefined"
         )

@@ -48,6 +48,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core._validate import positive_int, positive_scalar
+from ..errors import InputError
 from ._common import (
     CONVERGED,
     DEGENERATE,
@@ -252,29 +253,29 @@ def ml(
     noise = check_noise(noise)
     n = check_samples(samples)
     if model not in MODELS:
-        raise ValueError(f"`model` must be one of {MODELS}, got {model!r}")
+        raise InputError(f"`model` must be one of {MODELS}, got {model!r}")
     max_iter = positive_int("max_iter", max_iter)
     tol = positive_scalar("tol", tol)
     m = None
     if mask is not None:
         m = np.asarray(mask)
         if m.dtype != bool:
-            raise ValueError(f"`mask` must be boolean, got dtype {m.dtype}")
+            raise InputError(f"`mask` must be boolean, got dtype {m.dtype}")
         try:
             bearings = np.where(m, np.asarray(bearings, dtype=np.float64), 0.0)
             if scatter is not None:
                 scatter = np.where(m, np.asarray(scatter, dtype=np.float64), 0.0)
         except ValueError as exc:
-            raise ValueError(f"`mask` of shape {m.shape} does not match `bearings`") from exc
+            raise InputError(f"`mask` of shape {m.shape} does not match `bearings`") from exc
     batch, s, z = check_inputs(sensors, bearings)
     if m is not None:
         if m.shape[-1:] != (s.shape[1],):
-            raise ValueError(f"`mask` must have shape (..., {s.shape[1]}), got {m.shape}")
+            raise InputError(f"`mask` must have shape (..., {s.shape[1]}), got {m.shape}")
         m = np.broadcast_to(m, (*batch, s.shape[1])).reshape(-1, s.shape[1])
     sc = None
     if model == "full":
         if scatter is None:
-            raise ValueError('`scatter` is required with model="full"')
+            raise InputError('`scatter` is required with model="full"')
         sc = check_per_bearing("scatter", scatter, batch, s.shape[1])
     prob = _Problem(s, z, noise, n, model, sc, m)
     if x0 is None:

@@ -32,6 +32,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core._validate import positive_int
+from ..errors import InputError
 from ._common import (
     CONVERGED,
     DEGENERATE,
@@ -244,11 +245,11 @@ def bc_ple(
     n = check_samples(samples)
     iterations = positive_int("iterations", iterations)
     if not (np.isfinite(max_correction) and max_correction > 0):
-        raise ValueError(f"`max_correction` must be finite and positive, got {max_correction!r}")
+        raise InputError(f"`max_correction` must be finite and positive, got {max_correction!r}")
     batch, s, z = check_inputs(sensors, bearings)
     m = s.shape[1]
     if noise is None and m < 3:
-        raise ValueError(
+        raise InputError(
             "`noise` is required by bc_ple with fewer than 3 bearings (the bearing variance "
             "cannot be estimated from the residuals)"
         )

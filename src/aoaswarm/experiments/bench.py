@@ -18,6 +18,8 @@ import time
 
 import numpy as np
 
+from ..errors import InputError
+
 #: name -> "module:function" (one line per benchmark; add yours here)
 BENCHMARKS: dict[str, str] = {
     "fisher": "aoaswarm.experiments.bench:bench_fisher",
@@ -45,7 +47,7 @@ FISHER_TARGET = 40e6
 def resolve(name: str):
     """The benchmark function registered under ``name``."""
     if name not in BENCHMARKS:
-        raise ValueError(f"unknown benchmark {name!r}; known: {', '.join(sorted(BENCHMARKS))}")
+        raise InputError(f"unknown benchmark {name!r}; known: {', '.join(sorted(BENCHMARKS))}")
     module, _, func = BENCHMARKS[name].partition(":")
     return getattr(importlib.import_module(module), func)
 

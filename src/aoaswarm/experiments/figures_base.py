@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from ..core._validate import positive_int
+from ..errors import InputError
 from .verdicts import ALL_VERDICTS, INFO, Rule
 
 # -- settings ---------------------------------------------------------------------------------
@@ -126,7 +127,7 @@ class Settings:
 
     def __post_init__(self):
         if self.profile not in PROFILES:
-            raise ValueError(f"`profile` must be one of {tuple(PROFILES)}, got {self.profile!r}")
+            raise InputError(f"`profile` must be one of {tuple(PROFILES)}, got {self.profile!r}")
         for name in (
             "runs",
             "dataset_samples",
@@ -139,31 +140,31 @@ class Settings:
         if self.steps is not None:
             object.__setattr__(self, "steps", positive_int("steps", self.steps))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"`seed` must be a non-negative integer, got {self.seed!r}")
+            raise InputError(f"`seed` must be a non-negative integer, got {self.seed!r}")
         if self.localization not in ("paper", "preset"):
-            raise ValueError(
+            raise InputError(
                 f"`localization` must be 'paper' or 'preset', got {self.localization!r}"
             )
         if self.optimizer not in ("adam", "cmaes"):
-            raise ValueError(f"`optimizer` must be 'adam' or 'cmaes', got {self.optimizer!r}")
+            raise InputError(f"`optimizer` must be 'adam' or 'cmaes', got {self.optimizer!r}")
         cps = tuple(sorted({int(c) for c in self.checkpoints}))
         if not cps or cps[0] < 0:
-            raise ValueError(f"`checkpoints` must be non-negative generations, got {cps}")
+            raise InputError(f"`checkpoints` must be non-negative generations, got {cps}")
         object.__setattr__(self, "checkpoints", cps)
         if self.map_points < 5 or self.solver_states < 1:
-            raise ValueError("`map_points` must be >= 5 and `solver_states` >= 1")
+            raise InputError("`map_points` must be >= 5 and `solver_states` >= 1")
         if any(m < 2 for m in self.timing_uavs):
-            raise ValueError(f"`timing_uavs` must be >= 2, got {self.timing_uavs}")
+            raise InputError(f"`timing_uavs` must be >= 2, got {self.timing_uavs}")
         if self.only is not None:
             from .reproduce import FIGURES
 
             unknown = sorted(set(self.only) - set(FIGURES))
             if unknown:
-                raise ValueError(
+                raise InputError(
                     f"`only`: unknown task(s) {', '.join(unknown)}; valid: {', '.join(FIGURES)}"
                 )
         if self.workers > 1 and self.scheduler:
-            raise ValueError("`workers` and `scheduler` are exclusive: give one of them")
+            raise InputError("`workers` and `scheduler` are exclusive: give one of them")
 
     @property
     def generations(self) -> int:
@@ -184,7 +185,7 @@ PAPER_LOCALIZATION = {"estimator.kind": "ml", "estimator.scatter": False}
 def settings_for(profile: str = "quick", **changes) -> Settings:
     """Settings of a profile, with some fields changed (``runs=50``, ``seed=1``...)."""
     if profile not in PROFILES:
-        raise ValueError(f"`profile` must be one of {tuple(PROFILES)}, got {profile!r}")
+        raise InputError(f"`profile` must be one of {tuple(PROFILES)}, got {profile!r}")
     base = {**PROFILES[profile], "profile": profile}
     base.update({k: v for k, v in changes.items() if v is not None})
     return Settings(**base)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from .figures_base import Record, claim
 from .figures_common import (
     figure,
@@ -152,10 +153,10 @@ def checkpoint(run, m: int, generation: int, *, paper: bool = True) -> str:
 
     got = training(run, m, paper=paper)
     if got is None:
-        raise ValueError(f"no {'paper' if paper else 'improved'}-mode training for M = {m}")
+        raise InputError(f"no {'paper' if paper else 'improved'}-mode training for M = {m}")
     p = checkpoint_path(run.path(f"models/dcag_m{m}{'_paper' if paper else ''}.onnx"), generation)
     if str(p) not in got[0].checkpoints and not Path(p).is_file():
-        raise ValueError(f"no checkpoint of generation {generation} for M = {m}")
+        raise InputError(f"no checkpoint of generation {generation} for M = {m}")
     return str(p)
 
 

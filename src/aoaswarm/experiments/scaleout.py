@@ -28,6 +28,7 @@ import functools
 import sys
 from pathlib import Path
 
+from ..errors import InputError
 from ..parallel import (
     ChunkStore,
     chunk_size_for,
@@ -70,7 +71,7 @@ def open_store(store_dir, *, resume: bool, encode=None, decode=None) -> ChunkSto
         return None
     store = ChunkStore(store_dir, encode=encode, decode=decode)
     if not resume and (store.finished() or store.signature is not None):
-        raise ValueError(
+        raise InputError(
             f"`resume`: {store.directory} holds {len(store.finished())} finished chunks of an "
             "earlier unfinished job; pass --resume to continue it, or delete that folder"
         )

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ..planners.dcag.spec import (  # noqa: F401  (re-exported: the spec lives with the runtime)
     ACTIVATIONS,
     FORMAT_VERSION,
@@ -53,7 +54,7 @@ class MLPWeights:
             if i and w.shape[1] != self.weights[i - 1].shape[2]:
                 raise ValueError(f"layer {i}: input width {w.shape[1]} != previous output")
         if self.activation not in ACTIVATIONS:
-            raise ValueError(f"`activation` must be one of {ACTIVATIONS}, got {self.activation!r}")
+            raise InputError(f"`activation` must be one of {ACTIVATIONS}, got {self.activation!r}")
 
     @property
     def n_uavs(self) -> int:
@@ -95,7 +96,7 @@ class MLPWeights:
             b[uav] = v[i : i + b.shape[1]]
             i += b.shape[1]
         if i != v.size:
-            raise ValueError(f"`vector` has {v.size} entries, the network has {i}")
+            raise InputError(f"`vector` has {v.size} entries, the network has {i}")
         return MLPWeights(tuple(ws), tuple(bs), self.activation)
 
     def n_params(self) -> int:

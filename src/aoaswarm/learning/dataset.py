@@ -30,6 +30,7 @@ import numpy as np
 from ..core._validate import positive_int, positive_scalar
 from ..core.angles import wrap_pi
 from ..dynamics.constraints import Constraints, pair_distances
+from ..errors import InputError
 from ..planners.base import PlanningContext
 from .heading_dataset import (  # noqa: F401  (re-exported: the dataset API)
     PARQUET_KEY,
@@ -97,21 +98,21 @@ class DatasetConfig:
     def __post_init__(self):
         object.__setattr__(self, "n_uavs", positive_int("n_uavs", self.n_uavs))
         if self.n_uavs < 2:
-            raise ValueError(f"`n_uavs` must be >= 2, got {self.n_uavs}")
+            raise InputError(f"`n_uavs` must be >= 2, got {self.n_uavs}")
         object.__setattr__(self, "n_samples", positive_int("n_samples", self.n_samples))
         object.__setattr__(self, "chunk_size", positive_int("chunk_size", self.chunk_size))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int | np.integer):
-            raise ValueError(f"`seed` must be an integer, got {self.seed!r}")
+            raise InputError(f"`seed` must be an integer, got {self.seed!r}")
         if int(self.seed) < 0:
-            raise ValueError(f"`seed` must be >= 0, got {self.seed}")
+            raise InputError(f"`seed` must be >= 0, got {self.seed}")
         f = positive_scalar("cluster_fraction", self.cluster_fraction, allow_zero=True)
         if f > 1:
-            raise ValueError(f"`cluster_fraction` must be in [0, 1], got {f}")
+            raise InputError(f"`cluster_fraction` must be in [0, 1], got {f}")
         positive_scalar("cluster_radius", self.cluster_radius)
         if self.range_law not in RANGE_LAWS:
-            raise ValueError(f"`range_law` must be one of {RANGE_LAWS}, got {self.range_law!r}")
+            raise InputError(f"`range_law` must be one of {RANGE_LAWS}, got {self.range_law!r}")
         if isinstance(self.spot_check, bool) or int(self.spot_check) < 0:
-            raise ValueError(f"`spot_check` must be >= 0, got {self.spot_check!r}")
+            raise InputError(f"`spot_check` must be >= 0, got {self.spot_check!r}")
         object.__setattr__(self, "turn_limited", bool(self.turn_limited))
         n = positive_int("full_circle_headings", self.full_circle_headings)
         object.__setattr__(self, "full_circle_headings", n)
@@ -129,7 +130,7 @@ class DatasetConfig:
 
     def chunk_len(self, chunk_index: int) -> int:
         if not 0 <= chunk_index < self.n_chunks:
-            raise ValueError(f"`chunk_index` must be in [0, {self.n_chunks}), got {chunk_index}")
+            raise InputError(f"`chunk_index` must be in [0, {self.n_chunks}), got {chunk_index}")
         return min(self.chunk_size, self.n_samples - chunk_index * self.chunk_size)
 
     def to_dict(self) -> dict:
@@ -310,7 +311,7 @@ def assemble_chunks(
     context = context or default_context()
     chunks = sorted(chunks, key=lambda c: c.index)
     if [c.index for c in chunks] != list(range(config.n_chunks)):
-        raise ValueError(
+        raise InputError(
             f"`chunks` must hold chunks 0..{config.n_chunks - 1} once each, got "
             f"{[c.index for c in chunks]}"
         )
@@ -357,7 +358,7 @@ def generate_dataset(
     ``scheduler`` (:func:`aoaswarm.parallel.run_chunks`) with the same result."""
     context = context or default_context()
     if workers == 1 and scheduler is None:
-        from tqdm.auto import tqdm
+        from .._progress import progress_bar as tqdm  # live on a terminal, slow in a log
 
         chunks = [
             generate_chunk(i, config, context, labeller=labeller, reference=reference)
@@ -367,7 +368,7 @@ def generate_dataset(
         ]
     else:
         if labeller is not None or reference is not None:
-            raise ValueError("custom `labeller`/`reference` run in this process only (workers=1)")
+            raise InputError("custom `labeller`/`reference` run in this process only (workers=1)")
         from ..parallel import run_chunks
 
         args = [(i, config.to_dict(), context_to_dict(context)) for i in range(config.n_chunks)]

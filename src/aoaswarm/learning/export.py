@@ -20,6 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError
 from ..planners.dcag.spec import (
     FORMAT_VERSION,
     KIND,
@@ -62,7 +63,7 @@ def to_onnx(weights: MLPWeights, spec: PolicySpec, metadata: dict):
     from onnx import TensorProto, helper, numpy_helper
 
     if weights.layer_sizes != spec.layer_sizes or weights.n_uavs != spec.n_uavs:
-        raise ValueError(
+        raise InputError(
             f"weights of layer sizes {weights.layer_sizes} for {weights.n_uavs} UAVs do not fit "
             f"the spec {spec.layer_sizes} for {spec.n_uavs}"
         )
@@ -117,7 +118,7 @@ def load_weights(path) -> tuple[MLPWeights, PolicySpec, dict]:
     try:
         model = onnx.load(str(path))
     except Exception as exc:  # protobuf DecodeError, OSError, ...
-        raise ValueError(f"cannot read DCAG model {path}: {exc}") from exc
+        raise InputError(f"cannot read DCAG model {path}: {exc}") from exc
     meta = read_metadata_props({p.key: p.value for p in model.metadata_props}, path)
     spec = PolicySpec.from_dict(meta["spec"])
     arrays = {t.name: numpy_helper.to_array(t) for t in model.graph.initializer}
@@ -126,8 +127,8 @@ def load_weights(path) -> tuple[MLPWeights, PolicySpec, dict]:
         ws = tuple(arrays[f"W{i}"].astype(np.float64) for i in range(n_layers))
         bs = tuple(arrays[f"b{i}"][:, 0, :].astype(np.float64) for i in range(n_layers))
     except KeyError as exc:
-        raise ValueError(f"{path}: missing weight tensor {exc}") from exc
+        raise InputError(f"{path}: missing weight tensor {exc}") from exc
     weights = MLPWeights(ws, bs, spec.activation)
     if weights.layer_sizes != spec.layer_sizes:
-        raise ValueError(f"{path}: weight shapes {weights.layer_sizes} != spec {spec.layer_sizes}")
+        raise InputError(f"{path}: weight shapes {weights.layer_sizes} != spec {spec.layer_sizes}")
     return weights, spec, meta

@@ -16,6 +16,7 @@ import numpy as np
 from ..core.angles import wrap_2pi, wrap_pi
 from ..core.noise import RangeDependentNoise
 from ..dynamics.constraints import Constraints
+from ..errors import InputError
 from ..planners.base import PlanningContext
 from ..planners.dcag.features import encode, full_view, targets
 from .base import PolicySpec
@@ -58,7 +59,7 @@ def context_from_dict(d: dict) -> PlanningContext:
         kind = nd.pop("type")
         noises = {"RangeDependentNoise": RangeDependentNoise, "ConstantNoise": ConstantNoise}
         if kind not in noises:
-            raise ValueError(f"unknown noise model {kind!r} in the metadata")
+            raise InputError(f"unknown noise model {kind!r} in the metadata")
         return PlanningContext(
             speed=float(d["speed"]),
             dt=float(d["dt"]),
@@ -68,7 +69,7 @@ def context_from_dict(d: dict) -> PlanningContext:
             n_headings=int(d["n_headings"]),
         )
     except (KeyError, TypeError) as exc:
-        raise ValueError(f"invalid planning context in the metadata: {exc}") from exc
+        raise InputError(f"invalid planning context in the metadata: {exc}") from exc
 
 
 @dataclass(frozen=True)
@@ -133,11 +134,11 @@ class HeadingDataset:
     def split(self, test_fraction: float, seed: int) -> tuple[HeadingDataset, HeadingDataset]:
         """Random train/test split of configurations (both UAVs of a configuration together)."""
         if not 0.0 < test_fraction < 1.0:
-            raise ValueError(f"`test_fraction` must be in (0, 1), got {test_fraction}")
+            raise InputError(f"`test_fraction` must be in (0, 1), got {test_fraction}")
         perm = np.random.default_rng(seed).permutation(self.n_configs)
         n_test = max(1, round(test_fraction * self.n_configs))
         if n_test >= self.n_configs:
-            raise ValueError(f"dataset of {self.n_configs} configurations is too small to split")
+            raise InputError(f"dataset of {self.n_configs} configurations is too small to split")
         return self.subset(np.sort(perm[n_test:])), self.subset(np.sort(perm[:n_test]))
 
     def features(self, spec: PolicySpec) -> np.ndarray:
@@ -191,10 +192,10 @@ class HeadingDataset:
         try:
             table = pq.read_table(str(path))
         except (OSError, ValueError) as exc:  # pyarrow raises ArrowInvalid (a ValueError)
-            raise ValueError(f"cannot read dataset {path}: {exc}") from exc
+            raise InputError(f"cannot read dataset {path}: {exc}") from exc
         raw = (table.schema.metadata or {}).get(PARQUET_KEY)
         if raw is None:
-            raise ValueError(f"{path} is not an aoaswarm dataset (no {PARQUET_KEY.decode()} key)")
+            raise InputError(f"{path} is not an aoaswarm dataset (no {PARQUET_KEY.decode()} key)")
         meta = json.loads(raw)
         m = int(meta["n_uavs"])
         cols = {c: table[c].to_numpy() for c in table.column_names}
@@ -202,7 +203,7 @@ class HeadingDataset:
         if n * m != len(cols["config"]) or not np.array_equal(
             cols["uav"], np.tile(np.arange(m), n)
         ):
-            raise ValueError(f"{path}: rows are not (configuration, UAV) in order")
+            raise InputError(f"{path}: rows are not (configuration, UAV) in order")
         ds = cls(
             np.stack([cols["x"], cols["y"]], axis=-1).reshape(n, m, 2),
             cols["heading_pi"].reshape(n, m).astype(np.float64),
@@ -212,5 +213,5 @@ class HeadingDataset:
             {k: v for k, v in meta.items() if k != "data_hash"},
         )
         if meta.get("data_hash") not in (None, ds.data_hash()):
-            raise ValueError(f"{path}: data hash does not match its metadata (file altered?)")
+            raise InputError(f"{path}: data hash does not match its metadata (file altered?)")
         return ds

@@ -29,6 +29,7 @@ import numpy as np
 
 from ..core.angles import dual_deviation, wrap_pi
 from ..dynamics.kinematics import clip_turn
+from ..errors import InputError
 from ..planners.dcag.features import decode, full_view, own_bearing
 from .base import MLPWeights, PolicySpec, mlp_forward, population_forward
 from .dataset import HeadingDataset
@@ -61,19 +62,19 @@ class TrainConfig:
 
     def __post_init__(self):
         if self.optimizer not in OPTIMIZERS:
-            raise ValueError(f"`optimizer` must be one of {OPTIMIZERS}, got {self.optimizer!r}")
+            raise InputError(f"`optimizer` must be one of {OPTIMIZERS}, got {self.optimizer!r}")
         if int(self.generations) < 0:
-            raise ValueError(f"`generations` must be >= 0, got {self.generations}")
+            raise InputError(f"`generations` must be >= 0, got {self.generations}")
         if any(int(c) < 0 for c in self.checkpoints):
-            raise ValueError(f"`checkpoints` must be >= 0, got {self.checkpoints}")
+            raise InputError(f"`checkpoints` must be >= 0, got {self.checkpoints}")
         object.__setattr__(self, "checkpoints", tuple(sorted({int(c) for c in self.checkpoints})))
         for name in ("batch_size", "fitness_rows", "eval_rows", "threads"):
             if int(getattr(self, name)) < 1:
-                raise ValueError(f"`{name}` must be >= 1, got {getattr(self, name)}")
+                raise InputError(f"`{name}` must be >= 1, got {getattr(self, name)}")
         if not (self.lr > 0 and self.sigma0 > 0):
-            raise ValueError("`lr` and `sigma0` must be positive")
+            raise InputError("`lr` and `sigma0` must be positive")
         if self.popsize is not None and int(self.popsize) < 2:
-            raise ValueError(f"`popsize` must be >= 2, got {self.popsize}")
+            raise InputError(f"`popsize` must be >= 2, got {self.popsize}")
 
 
 @dataclass
@@ -266,12 +267,12 @@ def train(
     progress : bool
         tqdm progress bar on stderr.
     """
-    from tqdm.auto import tqdm
+    from .._progress import progress_bar as tqdm  # live on a terminal, slow in a log
 
     if dataset.n_uavs != spec.n_uavs:
-        raise ValueError(f"dataset has {dataset.n_uavs} UAVs, the spec {spec.n_uavs}")
+        raise InputError(f"dataset has {dataset.n_uavs} UAVs, the spec {spec.n_uavs}")
     if config.checkpoints and checkpoint_stem is None:
-        raise ValueError("`checkpoint_stem` is required when `checkpoints` are requested")
+        raise InputError("`checkpoint_stem` is required when `checkpoints` are requested")
     data_hash = dataset.data_hash()
     train_set, test_set = dataset.split(config.test_fraction, config.seed)
     history: list[dict] = []
@@ -281,9 +282,9 @@ def train(
         weights, spec, meta = load_weights(resume)
         tr = meta.get("training") or {}
         if meta.get("data_hash") != data_hash:
-            raise ValueError(f"checkpoint {resume} was trained on other data (hash mismatch)")
+            raise InputError(f"checkpoint {resume} was trained on other data (hash mismatch)")
         if tr.get("optimizer") != config.optimizer:
-            raise ValueError(
+            raise InputError(
                 f"checkpoint {resume} was trained with {tr.get('optimizer')!r}, "
                 f"not {config.optimizer!r}"
             )
@@ -297,7 +298,7 @@ def train(
         init_rng = np.random.default_rng(np.random.SeedSequence(config.seed, spawn_key=(0,)))
         weights = MLPWeights.init(spec, init_rng)
     if dataset.n_uavs != spec.n_uavs:
-        raise ValueError(f"dataset has {dataset.n_uavs} UAVs, the checkpoint {spec.n_uavs}")
+        raise InputError(f"dataset has {dataset.n_uavs} UAVs, the checkpoint {spec.n_uavs}")
     base = baselines(spec, test_set)
     record = _Recorder(
         spec, train_set, test_set, config.eval_rows, history, eval_spec(spec, dataset)

@@ -16,13 +16,15 @@ import uuid
 from collections.abc import Callable, Iterator
 from typing import Any
 
+from ..errors import InputError
+
 
 def _import():
     try:
         import dask
         import distributed
     except ImportError:  # pragma: no cover - dask is in the [dask] extra
-        raise ValueError(
+        raise InputError(
             "`workers` > 1 or `scheduler` needs dask.distributed: pip install 'aoaswarm[dask]'"
         ) from None
     return dask, distributed
@@ -44,7 +46,7 @@ def run(
         try:
             client = distributed.Client(scheduler, set_as_default=False)
         except (OSError, TimeoutError) as exc:
-            raise ValueError(f"`scheduler`: cannot connect to {scheduler!r} ({exc})") from None
+            raise InputError(f"`scheduler`: cannot connect to {scheduler!r} ({exc})") from None
         with client:
             _submit_all(distributed, client, fn, todo, retries, key_prefix, on_result)
         return

@@ -21,6 +21,7 @@ import math
 import numpy as np
 
 from ..core._validate import positive_int, positive_scalar
+from ..errors import InputError
 
 #: default minimum work per chunk, seconds: dask's per-task overhead is ~1 ms, so >= 1 s
 #: keeps it below 0.1 %, while 1000 runs still make tens of chunks to balance across workers
@@ -89,7 +90,7 @@ def child_seed(seed: int | np.random.SeedSequence, index: int) -> np.random.Seed
         Child index, >= 0.
     """
     if isinstance(index, bool) or not isinstance(index, int | np.integer) or index < 0:
-        raise ValueError(f"`index` must be a non-negative integer, got {index!r}")
+        raise InputError(f"`index` must be a non-negative integer, got {index!r}")
     root = seed if isinstance(seed, np.random.SeedSequence) else _root(seed)
     return np.random.SeedSequence(
         root.entropy, spawn_key=(*root.spawn_key, int(index)), pool_size=root.pool_size
@@ -103,5 +104,5 @@ def child_rngs(seed: int | np.random.SeedSequence, indices) -> list[np.random.Ge
 
 def _root(seed) -> np.random.SeedSequence:
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise ValueError(f"`seed` must be a non-negative integer, got {seed!r}")
+        raise InputError(f"`seed` must be a non-negative integer, got {seed!r}")
     return np.random.SeedSequence(int(seed))

@@ -24,6 +24,7 @@ from collections.abc import Iterator, Sequence
 from typing import Any
 
 from ..core._validate import positive_int
+from ..errors import InputError
 from .base import ChunkFn, JobSignature, function_name
 from .store import ChunkStore
 
@@ -84,17 +85,17 @@ def run_chunks(
     chunk_args = list(chunk_args)
     workers = positive_int("workers", workers)
     if retries is None or isinstance(retries, bool) or int(retries) != retries or retries < 0:
-        raise ValueError(f"`retries` must be a non-negative integer, got {retries!r}")
+        raise InputError(f"`retries` must be a non-negative integer, got {retries!r}")
     if scheduler is not None:
         if not isinstance(scheduler, str) or not scheduler.strip():
-            raise ValueError(
+            raise InputError(
                 f"`scheduler` must be an address like tcp://host:8786, got {scheduler!r}"
             )
         if workers != 1:
-            raise ValueError("`workers` and `scheduler` are exclusive: give one of them")
+            raise InputError("`workers` and `scheduler` are exclusive: give one of them")
     if store is not None:
         if not isinstance(store, ChunkStore):
-            raise ValueError(f"`store` must be a ChunkStore, got {type(store).__name__}")
+            raise InputError(f"`store` must be a ChunkStore, got {type(store).__name__}")
         store.bind(JobSignature.of(fn, chunk_args, seed=seed))
 
     results: list[Any] = [None] * len(chunk_args)
@@ -163,7 +164,7 @@ def local_cluster(workers: int, *, retries: int = 2) -> Iterator[str]:
 
 
 def _progress_bar(enabled: bool, *, total: int, initial: int, desc: str):
-    from tqdm.auto import tqdm
+    from .._progress import progress_bar as tqdm  # live on a terminal, slow in a log
 
     return tqdm(
         total=total,

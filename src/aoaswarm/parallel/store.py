@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from ..errors import InputError
 from .base import JobSignature
 from .codecs import arrays_to_xarray, xarray_to_arrays
 
@@ -94,7 +95,7 @@ class ChunkStore:
             data = json.loads(path.read_text())
             return JobSignature(**data["job"])
         except (OSError, ValueError, KeyError, TypeError) as exc:
-            raise ValueError(f"`store`: {path} is not a chunk-store manifest ({exc})") from None
+            raise InputError(f"`store`: {path} is not a chunk-store manifest ({exc})") from None
 
     def bind(self, signature: JobSignature) -> None:
         """Attach the store to a job: write the manifest, or check that it is the same job.
@@ -108,9 +109,9 @@ class ChunkStore:
         stored = self.signature
         if stored is None:
             if self.directory.exists() and not self.directory.is_dir():
-                raise ValueError(f"`store`: {self.directory} exists and is not a directory")
+                raise InputError(f"`store`: {self.directory} exists and is not a directory")
             if self.finished():
-                raise ValueError(f"`store`: {self.directory} holds chunk files but no manifest")
+                raise InputError(f"`store`: {self.directory} holds chunk files but no manifest")
             from .. import __version__
 
             self.directory.mkdir(parents=True, exist_ok=True)
@@ -124,7 +125,7 @@ class ChunkStore:
         else:
             why = signature.mismatch(stored)
             if why is not None:
-                raise ValueError(
+                raise InputError(
                     f"`store`: {self.directory} holds a different job ({why}); refusing to "
                     "resume it: use another directory, or delete this one to start over"
                 )
@@ -155,7 +156,7 @@ class ChunkStore:
         """Read chunk ``index`` back (see the table in the module docstring)."""
         path = self._path_of(index)
         if path is None:
-            raise ValueError(f"`index`: chunk {index} is not in {self.directory}")
+            raise InputError(f"`index`: chunk {index} is not in {self.directory}")
         stored = _read(path)
         return self.decode(stored) if self.decode is not None else stored
 

@@ -11,8 +11,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..core._validate import positive_int, positive_scalar
 from ..core.noise import NoiseModel
 from ..dynamics.constraints import Constraints
+from ..errors import InputError
 
 
 @dataclass(frozen=True)
@@ -39,6 +41,9 @@ class SwarmView:
         Agent ``a``'s belief of UAV ``j``'s current heading.
     local_estimates : ndarray, shape (B, M, 2), optional
         Each agent's own emitter estimate.
+    active : ndarray of bool, shape (B, M), optional
+        True where the UAV is still flying, measuring and sending (None: all). A lost UAV
+        (:mod:`aoaswarm.sim.faults`) keeps its last position; planners fly the others.
     """
 
     positions: np.ndarray
@@ -49,6 +54,7 @@ class SwarmView:
     local_positions: np.ndarray | None = None
     local_headings: np.ndarray | None = None
     local_estimates: np.ndarray | None = None
+    active: np.ndarray | None = None
 
     @property
     def batch(self) -> int:
@@ -70,6 +76,19 @@ class PlanningContext:
     samples: int = 50
     n_headings: int = 31
 
+    def __post_init__(self):
+        for name, unit in (("speed", "m/s"), ("dt", "s")):
+            v = positive_scalar(name, getattr(self, name), unit=unit)
+            object.__setattr__(self, name, v)
+        for name in ("samples", "n_headings"):
+            object.__setattr__(self, name, positive_int(name, getattr(self, name)))
+        if not isinstance(self.constraints, Constraints):
+            raise InputError(
+                f"`constraints` must be a Constraints, got {type(self.constraints).__name__}"
+            )
+        if not isinstance(self.noise, NoiseModel):
+            raise InputError(f"`noise` must be a NoiseModel, got {type(self.noise).__name__}")
+
 
 def parse_flag(name: str, value) -> bool:
     """A boolean planner option, also from its command-line string form (``--planner-option``)."""
@@ -80,7 +99,7 @@ def parse_flag(name: str, value) -> bool:
         return True
     if text in ("0", "false", "no", "off"):
         return False
-    raise ValueError(f"`{name}` must be true or false, got {value!r}")
+    raise InputError(f"`{name}` must be true or false, got {value!r}")
 
 
 class Planner(ABC):

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 from importlib import import_module
 
+from ..errors import InputError
 from .base import Planner
 
 #: planner name -> "module:Class" (imported on first use)
@@ -19,15 +20,15 @@ PLANNERS: dict[str, str] = {
 
 
 def planner_class(name: str) -> type[Planner]:
-    """The class registered as ``name``; ValueError listing the valid names."""
+    """The class registered as ``name``; InputError listing the valid names."""
     if not isinstance(name, str) or name not in PLANNERS:
-        raise ValueError(f"unknown planner {name!r}; valid planners: {', '.join(PLANNERS)}")
+        raise InputError(f"unknown planner {name!r}; valid planners: {', '.join(PLANNERS)}")
     module, _, cls = PLANNERS[name].partition(":")
     try:
         mod = import_module(module)
     except ModuleNotFoundError as exc:
         if exc.name is not None and module.startswith(exc.name):
-            raise ValueError(f"planner {name!r} is not available in this installation") from None
+            raise InputError(f"planner {name!r} is not available in this installation") from None
         raise
     return getattr(mod, cls)
 
@@ -52,5 +53,7 @@ def make_planner(name: str, **options) -> Planner:
     cls = planner_class(name)
     try:
         return cls(**options)
-    except TypeError as exc:
-        raise ValueError(f"planner {name!r}: {exc}") from None
+    except InputError:
+        raise
+    except (TypeError, ValueError) as exc:  # a constructor refusing its options
+        raise InputError(f"planner {name!r}: {exc}") from None

@@ -20,6 +20,7 @@ import numpy as np
 
 from ..core.angles import wrap_pi
 from ..dynamics.kinematics import candidate_headings
+from ..errors import InputError
 from .base import Planner, PlanningContext, SwarmView
 
 #: violations within this many metres are treated as equal (ties go to the bearing)
@@ -42,7 +43,7 @@ class StraightLinePlanner(Planner):
         if n_headings is not None:
             n_headings = int(n_headings)
             if n_headings < 1:
-                raise ValueError(f"`n_headings` must be >= 1, got {n_headings}")
+                raise InputError(f"`n_headings` must be >= 1, got {n_headings}")
         self.n_headings = n_headings
 
     def plan(self, view: SwarmView, context: PlanningContext, rng=None) -> np.ndarray:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from ..planners.crto.bench import PAPER_TIMES_S
 
 _STYLE = {
@@ -27,7 +28,7 @@ def _rows(bench) -> list[dict]:
     rows = list(rows)
     for r in rows:
         if not {"uavs", "solver", "decision_time_s"} <= set(r):
-            raise ValueError(
+            raise InputError(
                 f"`bench` rows need 'uavs', 'solver' and 'decision_time_s', got {sorted(r)}"
             )
     return rows

@@ -9,6 +9,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..core.geometry import DetSurface, det_surface
+from ..errors import InputError
 
 
 def _surface(surface_or_m) -> DetSurface:
@@ -41,7 +42,7 @@ def det_surface_3d(surface, *, ax=None, cmap="viridis"):
 
         ax = plt.figure().add_subplot(projection="3d")
     if not hasattr(ax, "plot_surface"):
-        raise ValueError("`ax` must be a 3-D axes (projection='3d')")
+        raise InputError("`ax` must be a 3-D axes (projection='3d')")
     A, B = np.meshgrid(s.phi_a, s.phi_b)
     ax.plot_surface(A, B, s.det, cmap=cmap, linewidth=0, antialiased=True)
     ax.set_xlabel(_label(s.labels[0]))

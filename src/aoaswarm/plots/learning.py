@@ -8,12 +8,14 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
+
 
 def _history_arrays(history, uav, metric):
     rows = sorted((h for h in history if h["uav"] == uav), key=lambda h: h["generation"])
     suffix = "_paper_deg" if metric == "paper" else "_deg"
     if rows and f"train{suffix}" not in rows[0]:
-        raise ValueError(f"`history` has no {metric!r} deviation (paper mode only)")
+        raise InputError(f"`history` has no {metric!r} deviation (paper mode only)")
     g = np.array([h["generation"] for h in rows], dtype=float)
     tr = np.array([h[f"train{suffix}"] for h in rows], dtype=float)
     te = np.array([h[f"test{suffix}"] for h in rows], dtype=float)
@@ -41,12 +43,12 @@ def plot_training_history(
     import matplotlib.pyplot as plt
 
     if metric not in ("flown", "paper"):
-        raise ValueError(f"`metric` must be 'flown' or 'paper', got {metric!r}")
+        raise InputError(f"`metric` must be 'flown' or 'paper', got {metric!r}")
     if ax is None:
         _, ax = plt.subplots()
     g, tr, te = _history_arrays(history, uav, metric)
     if g.size == 0:
-        raise ValueError(f"`history` holds no rows for UAV index {uav}")
+        raise InputError(f"`history` holds no rows for UAV index {uav}")
     ax.plot(g, tr, label="training set")
     ax.plot(g, te, label="test set")
     if baselines:
@@ -74,7 +76,7 @@ def plot_training(history, *, baselines: dict | None = None, metric: str = "flow
         axes = axes[0]
     axes = np.atleast_1d(axes)
     if len(axes) < len(uavs):
-        raise ValueError(f"`axes` has {len(axes)} panels, the history {len(uavs)} UAVs")
+        raise InputError(f"`axes` has {len(axes)} panels, the history {len(uavs)} UAVs")
     for a, ax in zip(uavs, axes, strict=False):
         plot_training_history(history, uav=a, baselines=baselines, metric=metric, ax=ax)
     return axes

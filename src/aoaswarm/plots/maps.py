@@ -13,6 +13,7 @@ import numpy as np
 from ..core import fisher
 from ..core._validate import as_float_array, positive_int
 from ..core.noise import NoiseModel
+from ..errors import InputError
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,7 @@ def _extent(extent, sensors):
         return default_extent(sensors)
     e = as_float_array("extent", extent, last_dims=(4,))
     if e.shape != (4,) or not (e[0] < e[1] and e[2] < e[3]):
-        raise ValueError(f"`extent` must be (xmin, xmax, ymin, ymax) with min < max, got {extent}")
+        raise InputError(f"`extent` must be (xmin, xmax, ymin, ymax) with min < max, got {extent}")
     return tuple(float(v) for v in e)
 
 
@@ -70,12 +71,12 @@ def crlb_map_data(
     """
     s = as_float_array("sensors", sensors, last_dims=(-1, 2))
     if s.ndim != 2 or s.shape[0] < 1:
-        raise ValueError(f"`sensors` must have shape (M, 2), got {s.shape}")
+        raise InputError(f"`sensors` must have shape (M, 2), got {s.shape}")
     if not isinstance(noise, NoiseModel):
-        raise ValueError(f"`noise` must be a NoiseModel, got {type(noise).__name__}")
+        raise InputError(f"`noise` must be a NoiseModel, got {type(noise).__name__}")
     resolution = positive_int("resolution", resolution)
     if resolution < 2:
-        raise ValueError(f"`resolution` must be >= 2, got {resolution}")
+        raise InputError(f"`resolution` must be >= 2, got {resolution}")
     samples = positive_int("samples", samples)
     x0, x1, y0, y1 = _extent(extent, s)
     step = max(x1 - x0, y1 - y0) / (resolution - 1)
@@ -104,7 +105,7 @@ def draw_crlb_map(data: CrlbMap, *, emitter=None, ax=None, cmap="viridis", color
     from matplotlib.colors import LogNorm
 
     if not isinstance(data, CrlbMap):
-        raise ValueError(f"`data` must be a CrlbMap, got {type(data).__name__}")
+        raise InputError(f"`data` must be a CrlbMap, got {type(data).__name__}")
     if ax is None:
         import matplotlib.pyplot as plt
 

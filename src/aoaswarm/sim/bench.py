@@ -14,6 +14,8 @@ import sys
 import time
 import tracemalloc
 
+from ..errors import InputError
+
 #: target wall time of the default benchmark on one core [s] (issue 4)
 TARGET_S = 10.0
 
@@ -37,7 +39,7 @@ def bench_sim(
     from .presets import preset
 
     if uavs not in (2, 3):
-        raise ValueError(f"`uavs` must be 2 or 3 (the paper's start positions), got {uavs}")
+        raise InputError(f"`uavs` must be 2 or 3 (the paper's start positions), got {uavs}")
     sc = preset("paper-3uav" if uavs == 3 else "paper-2uav").with_updates(
         {"runs": runs, "steps": steps, "seed": seed, "estimator.kind": "ekf"}
     )

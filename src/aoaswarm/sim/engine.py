@@ -53,10 +53,12 @@ from ..core import fisher
 from ..core.angles import wrap_pi
 from ..dynamics.constraints import pair_violation
 from ..dynamics.kinematics import clip_turn
+from ..errors import InputError
 from ..planners.base import Planner, SwarmView
 from .bound import TruthBound
 from .comms import CommandLink, CommsModel, CommsState, Message
 from .estimation import LoopEstimator
+from .faults import FaultState
 from .motion import MotionState, motion_step
 from .results import SimulationResult, Violations, information_of
 from .scenario import Scenario
@@ -79,7 +81,7 @@ def resolve_planner(planner, scenario: Scenario, options: dict | None = None):
 
     if isinstance(planner, Planner):
         if options:
-            raise ValueError("`planner_options` apply to a planner given by name, not an instance")
+            raise InputError("`planner_options` apply to a planner given by name, not an instance")
         return planner, scenario.with_updates({"planner.name": planner.name, "planner.options": {}})
     if planner is None:
         name, opts = scenario.planner.name, dict(scenario.planner.options)
@@ -87,7 +89,7 @@ def resolve_planner(planner, scenario: Scenario, options: dict | None = None):
         name = planner
         opts = dict(scenario.planner.options) if name == scenario.planner.name else {}
     else:
-        raise ValueError(f"`planner` must be a name or a Planner, got {type(planner).__name__}")
+        raise InputError(f"`planner` must be a name or a Planner, got {type(planner).__name__}")
     opts.update(options or {})
     inst = make_planner(name, **opts)
     return inst, scenario.with_updates({"planner.name": name, "planner.options": opts})
@@ -106,6 +108,7 @@ def _view_slice(view: SwarmView, b: int) -> SwarmView:
         local_positions=sl(view.local_positions),
         local_headings=sl(view.local_headings),
         local_estimates=sl(view.local_estimates),
+        active=sl(view.active),
     )
 
 
@@ -127,9 +130,9 @@ def simulate_runs(
     """
     run_idx = np.asarray(runs, dtype=np.int64).reshape(-1)
     if run_idx.size == 0:
-        raise ValueError("`runs` must hold at least one run index")
+        raise InputError("`runs` must hold at least one run index")
     if np.any(run_idx < 0):
-        raise ValueError("`runs` must be non-negative run indices")
+        raise InputError("`runs` must be non-negative run indices")
     seed = scenario.seed if seed is None else int(seed)
     if seed != scenario.seed:
         scenario = scenario.with_updates(seed=seed)
@@ -228,6 +231,8 @@ class _Loop:
         eye = np.eye(M, dtype=bool)
         zc = z[:, M * self.N + self.n_wind :] if self.comms.loss_prob else None
         ok, cmd_ok = self.comms.delivered(pos, zc)
+        if self.flt.cfg.affects_comms:  # lost UAVs send nothing; blackouts (sim.faults)
+            ok, cmd_ok = self.flt.deliveries(t, ok, cmd_ok, lead)
         arrived = cstate.exchange(Message(pos, head, mean, ok, t, scatter), pos, head)
         if t == 0:  # the synchronized start exchange
             got, a_pos, a_z, a_q = np.ones((B, M, M), bool), pos, mean, scatter
@@ -297,13 +302,15 @@ class _Loop:
             plan_rngs = planner_rngs(self.seed, self.runs)
         else:
             plan_rngs = planner_rngs(self.seed, self.runs[:1])
-        cstate = None if self.comms.perfect else CommsState(self.comms, pos0, head0)
+        self.flt = flt = FaultState(sc.faults, B, M)
+        perfect = self.comms.perfect and not sc.faults.affects_comms
+        cstate = None if perfect else CommsState(self.comms, pos0, head0)
         pl.reset(batch=B, n_uavs=M, context=ctx)
         commands = CommandLink(head0, sc.swarm.dt, c.u_max)
 
         bar = None
         if progress:
-            from tqdm.auto import tqdm
+            from .._progress import progress_bar as tqdm  # live on a terminal, slow in a log
 
             bar = tqdm(total=K + 1, desc=f"simulate {pl.name}", unit="step", file=sys.stderr)
         done = -1
@@ -313,12 +320,14 @@ class _Loop:
                 z = streams.next()
                 pos, head, emitter = state.positions, state.headings, state.emitter
                 mean, scatter = self._measure(pos, emitter, z, est.uses_scatter)
+                mean, scatter = flt.bearings(t, mean, scatter)  # faulty sensors (sim.faults)
 
                 # -- share ------------------------------------------------------------
                 sh = self._share(t, pos, head, mean, scatter, z, cstate)
 
                 # -- estimate ---------------------------------------------------------
-                args = (sh.sensors, sh.bearings, sh.mask, sh.scatter)
+                mask = flt.measuring(t, sh.mask, sh.bearings.shape[0])  # lost UAVs
+                args = (sh.sensors, sh.bearings, mask, sh.scatter)
                 x, P = est.start(*args) if t == 0 else est.update(*args)
                 if self.distributed:
                     x_loc = x.reshape(B, M, dim)
@@ -353,6 +362,7 @@ class _Loop:
                     local_positions=sh.local_positions,
                     local_headings=sh.local_headings,
                     local_estimates=x_loc[..., :2],
+                    active=flt.active(t),
                 )
                 t0 = time.perf_counter()
                 if pl.per_run_rng:
@@ -390,9 +400,11 @@ class _Loop:
 
                 # -- move -------------------------------------------------------------
                 wz = z[:, M * self.N : M * self.N + self.n_wind] if self.wind is not None else None
+                before = state
                 state = motion_step(
                     state, u_next, speed=ctx.speed, dt=ctx.dt, wind=self.wind, normals=wz
                 )
+                state = flt.freeze(t, before, state)  # a lost UAV stays where it was lost
                 nxt = state.positions
                 v_range[:, t] = _range_violation(nxt, est_used, c)
                 v_true[:, t] = _range_violation(

@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
 from .scenario import Scenario
 
 _RECURSIVE = ("ekf", "plkf")
@@ -123,7 +124,7 @@ class LoopEstimator:
         self.dt = scenario.swarm.dt
         self.motion = scenario.filter_motion
         if self.kind not in _RECURSIVE and self.motion != "static":
-            raise ValueError(
+            raise InputError(
                 f"estimator.kind: {self.kind!r} estimates a stationary emitter; use 'ekf' for "
                 "a constant-velocity model (estimator.motion / emitter.motion)"
             )

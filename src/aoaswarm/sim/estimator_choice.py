@@ -32,6 +32,8 @@ import time
 
 import numpy as np
 
+from ..errors import InputError
+
 #: estimator name -> scenario updates
 ESTIMATORS: dict[str, dict] = {
     "ekf-bearings": {"estimator.kind": "ekf", "estimator.scatter": False},
@@ -99,7 +101,7 @@ def estimator_choice(
         vals = planners if name == "planners" else estimators
         for v in vals:
             if v not in table:
-                raise ValueError(f"`{name}` entries must be among {tuple(table)}, got {v!r}")
+                raise InputError(f"`{name}` entries must be among {tuple(table)}, got {v!r}")
     rows = []
     for pre in presets:
         base = preset(pre).with_updates(runs=runs, steps=steps, seed=seed)

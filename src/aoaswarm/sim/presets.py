@@ -24,6 +24,7 @@ Dryden scale length L = 533 m and airspeed V = v0 = 100 m/s.
 
 from __future__ import annotations
 
+from ..errors import InputError
 from .scenario import Scenario, validate_scenario
 
 #: UAV start positions of the paper [m]
@@ -66,6 +67,6 @@ def preset(name: str) -> Scenario:
     try:
         return _BUILDERS[name]()
     except KeyError:
-        raise ValueError(
+        raise InputError(
             f"unknown preset {name!r}; valid presets: {', '.join(sorted(PRESETS))}"
         ) from None

@@ -28,6 +28,7 @@ import numpy as np
 
 from ..core.angles import wrap_pi
 from ..core.fisher import crlb_of
+from ..errors import InputError
 from .safety import SafetyMetrics, evaluate_safety
 from .scenario import Scenario, scenario_from_json
 
@@ -343,13 +344,13 @@ def load_results(path) -> SimulationResult:
 
     p = Path(path)
     if not p.is_file():
-        raise ValueError(f"`path`: no results file at {p}")
+        raise InputError(f"`path`: no results file at {p}")
     try:
         with xr.open_dataset(p, engine="h5netcdf") as ds:
             ds.load()
             return SimulationResult.from_dataset(ds)
-    except (OSError, KeyError) as exc:
-        raise ValueError(f"`path`: {p} is not an aoaswarm results file ({exc})") from None
+    except (OSError, KeyError, ValueError) as exc:  # also a file cut short on disk
+        raise InputError(f"`path`: {p} is not an aoaswarm results file ({exc})") from None
 
 
 _RUN_FIELDS = ("positions", "headings", "estimates", "position_cov", "emitter", "crlb_trace")

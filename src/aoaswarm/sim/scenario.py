@@ -38,7 +38,9 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from ..core.noise import ConstantNoise, NoiseModel, RangeDependentNoise
 from ..dynamics.constraints import Constraints
 from ..dynamics.wind import DEFAULT_SCALE_LENGTH, DrydenWind
+from ..errors import InputError
 from ..planners.base import PlanningContext
+from .faults import FaultsConfig
 
 
 def _tuplify(value):
@@ -52,12 +54,34 @@ def _tuplify(value):
 class _Config(BaseModel):
     """Frozen, strict, closed (unknown keys are errors) configuration model."""
 
-    model_config = ConfigDict(frozen=True, strict=True, extra="forbid")
+    model_config = ConfigDict(frozen=True, strict=True, extra="forbid", allow_inf_nan=False)
 
     @model_validator(mode="before")
     @classmethod
     def _lists_to_tuples(cls, data):
         return {k: _tuplify(v) for k, v in data.items()} if isinstance(data, dict) else data
+
+    @model_validator(mode="after")
+    def _magnitudes(self):
+        for name in type(self).model_fields:
+            _check_magnitude(name, getattr(self, name))
+        return self
+
+
+#: largest runs x (steps + 1) x M of one simulation (its results must fit in memory)
+MAX_RUN_VALUES = 2e9
+
+#: largest magnitude of any number in a scenario (squares stay far from float overflow)
+MAX_MAGNITUDE = 1e12
+
+
+def _check_magnitude(name, value) -> None:
+    if isinstance(value, tuple):
+        for v in value:
+            _check_magnitude(name, v)
+    elif isinstance(value, int | float) and not isinstance(value, bool):
+        if abs(value) > MAX_MAGNITUDE:
+            raise InputError(f"`{name}` must be within +-{MAX_MAGNITUDE:g}, got {value!r}")
 
 
 Point = tuple[float, float]
@@ -73,20 +97,22 @@ class SwarmConfig(_Config):
     speed: float = Field(default=100.0, gt=0, description="v0 [m/s] (paper)")
     dt: float = Field(default=1.0, gt=0, description="time step T [s] (ours)")
     u_max_deg: float = Field(default=15.0, gt=0, le=180, description="turn limit [deg] (paper)")
-    n_headings: int = Field(default=31, ge=1, description="candidate headings per UAV (ours)")
+    n_headings: int = Field(
+        default=31, ge=1, le=10_000, description="candidate headings per UAV (ours)"
+    )
 
     @model_validator(mode="after")
     def _check(self):
         if len(self.start) < 1:
-            raise ValueError("`start` must hold at least one UAV (M >= 1)")
+            raise InputError("`start` must hold at least one UAV (M >= 1)")
         if len(self.headings_deg) not in (1, len(self.start)):
-            raise ValueError(
+            raise InputError(
                 f"`headings_deg` must hold 1 or M = {len(self.start)} values, "
                 f"got {len(self.headings_deg)}"
             )
         for name, vals in (("start", np.ravel(self.start)), ("headings_deg", self.headings_deg)):
             if not all(math.isfinite(v) for v in vals):
-                raise ValueError(f"`{name}` must be finite")
+                raise InputError(f"`{name}` must be finite")
         return self
 
     @property
@@ -118,9 +144,9 @@ class EmitterConfig(_Config):
     @model_validator(mode="after")
     def _check(self):
         if not all(math.isfinite(v) for v in (*self.position, *self.velocity)):
-            raise ValueError("`position` and `velocity` must be finite")
+            raise InputError("`position` and `velocity` must be finite")
         if self.motion == "static" and any(self.velocity):
-            raise ValueError("`velocity` must be [0, 0] for a static emitter (use motion = 'cv')")
+            raise InputError("`velocity` must be [0, 0] for a static emitter (use motion = 'cv')")
         return self
 
 
@@ -132,7 +158,9 @@ class NoiseConfig(_Config):
     snr0: float = Field(default=10.0, gt=0, description="minimum SNR, linear (ours)")
     r0: float = Field(default=1000.0, gt=0, description="[m] (ours)")
     sigma: float = Field(default=0.01, gt=0, description="[rad], only with model = 'constant'")
-    samples: int = Field(default=50, ge=1, description="bearing samples N per UAV per step")
+    samples: int = Field(
+        default=50, ge=1, le=1_000_000, description="bearing samples N per UAV per step"
+    )
     variance_term: bool = Field(default=True, description="CRLB bound with the variance term")
 
     def build(self) -> NoiseModel:
@@ -152,9 +180,9 @@ class ConstraintsConfig(_Config):
     @model_validator(mode="after")
     def _check(self):
         if self.r_high <= self.r_low:
-            raise ValueError(f"`r_high` must exceed r_low = {self.r_low}, got {self.r_high}")
+            raise InputError(f"`r_high` must exceed r_low = {self.r_low}, got {self.r_high}")
         if self.c_high <= self.c_low:
-            raise ValueError(f"`c_high` must exceed c_low = {self.c_low}, got {self.c_high}")
+            raise InputError(f"`c_high` must exceed c_low = {self.c_low}, got {self.c_high}")
         return self
 
 
@@ -197,7 +225,7 @@ class EstimatorConfig(_Config):
     @model_validator(mode="after")
     def _check(self):
         if self.prior == "gaussian" and self.prior_mean is None:
-            raise ValueError("`prior_mean` is required with prior = 'gaussian'")
+            raise InputError("`prior_mean` is required with prior = 'gaussian'")
         return self
 
 
@@ -226,7 +254,7 @@ class WindConfig(_Config):
 class CommsConfig(_Config):
     """Message exchange between UAVs (see :mod:`aoaswarm.sim.comms`)."""
 
-    latency_steps: int = Field(default=0, ge=0, description="delivery delay [steps]")
+    latency_steps: int = Field(default=0, ge=0, le=1_000_000, description="delivery delay [steps]")
     loss_prob: float = Field(default=0.0, ge=0, lt=1, description="per message and receiver")
     range_limited: bool = Field(default=True, description="drop messages beyond c_high")
     leader: int = Field(default=0, ge=0, description="fusion / central planning node")
@@ -251,9 +279,10 @@ class Scenario(_Config):
     wind: WindConfig = WindConfig()
     comms: CommsConfig = CommsConfig()
     planner: PlannerConfig = PlannerConfig()
-    steps: int = Field(default=200, ge=1, description="decisions K per run (ours)")
-    runs: int = Field(default=1000, ge=1, description="Monte Carlo runs (paper)")
-    seed: int = Field(default=2019, ge=0)
+    faults: FaultsConfig = FaultsConfig()  # fault injection (sim.faults)
+    steps: int = Field(default=200, ge=1, le=1_000_000, description="decisions K per run (ours)")
+    runs: int = Field(default=1000, ge=1, le=10_000_000, description="Monte Carlo runs (paper)")
+    seed: int = Field(default=2019, ge=0, lt=2**63)
 
     @model_validator(mode="after")
     def _check(self):
@@ -262,7 +291,7 @@ class Scenario(_Config):
         inside = np.flatnonzero(r < self.constraints.r_low)
         if inside.size:
             i = int(inside[0])
-            raise ValueError(
+            raise InputError(
                 f"swarm.start: UAV {i + 1} starts {r[i]:.1f} m from the emitter, inside "
                 f"constraints.r_low = {self.constraints.r_low} m"
             )
@@ -271,12 +300,19 @@ class Scenario(_Config):
             for j in range(i + 1, m):
                 d = float(np.hypot(*(p[i] - p[j])))
                 if d < self.constraints.c_low:
-                    raise ValueError(
+                    raise InputError(
                         f"swarm.start: UAVs {i + 1} and {j + 1} start {d:.1f} m apart, closer "
                         f"than constraints.c_low = {self.constraints.c_low} m"
                     )
         if self.comms.leader >= m:
-            raise ValueError(f"comms.leader: must be < M = {m}, got {self.comms.leader}")
+            raise InputError(f"comms.leader: must be < M = {m}, got {self.comms.leader}")
+        self.faults.check_swarm(m, self.comms.leader)
+        size = self.runs * (self.steps + 1) * m
+        if size > MAX_RUN_VALUES:
+            raise InputError(
+                f"runs: runs x (steps + 1) x M = {size:.3g} positions exceed {MAX_RUN_VALUES:g} "
+                "(tens of GB of results); use fewer runs or steps"
+            )
         return self
 
     # -- derived objects -------------------------------------------------------------
@@ -325,7 +361,7 @@ class Scenario(_Config):
             node = data
             for i, part in enumerate(parts[:-1]):
                 if not isinstance(node.get(part), dict):
-                    raise ValueError(f"`{'.'.join(parts[: i + 1])}` is not a scenario section")
+                    raise InputError(f"`{'.'.join(parts[: i + 1])}` is not a scenario section")
                 node = node[part]
             node[parts[-1]] = value.model_dump() if isinstance(value, BaseModel) else value
         return validate_scenario(data)
@@ -362,7 +398,7 @@ def _format_error(exc: ValidationError, source: str | None) -> str:
         if e["type"] == "extra_forbidden":
             msg = "unknown field"
         got = e.get("input")
-        shown = "" if isinstance(got, dict) or e["type"] == "missing" else f" (got {got!r})"
+        shown = "" if isinstance(got, dict) or e["type"] == "missing" else f" (got {got!r:.60})"
         text = f"{loc or 'scenario'}: {msg}{shown}"
     more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
     return f"{source or 'scenario'}: {text}{more}"
@@ -371,24 +407,26 @@ def _format_error(exc: ValidationError, source: str | None) -> str:
 def validate_scenario(data: dict, *, source: str | None = None) -> Scenario:
     """Validate a nested mapping into a :class:`Scenario`; errors name the field (and source)."""
     if not isinstance(data, dict):
-        raise ValueError(f"{source or 'scenario'}: expected a table, got {type(data).__name__}")
+        raise InputError(f"{source or 'scenario'}: expected a table, got {type(data).__name__}")
     try:
         return Scenario.model_validate(_tuplify(data))
     except ValidationError as exc:
-        raise ValueError(_format_error(exc, source)) from None
+        raise InputError(_format_error(exc, source)) from None
 
 
 def load_scenario(path) -> Scenario:
-    """Read a scenario from a TOML file; ``ValueError`` names the field and the file."""
+    """Read a scenario from a TOML file; ``InputError`` names the field and the file."""
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
-        raise ValueError(f"{p}: cannot read scenario file ({exc.strerror})") from None
+        raise InputError(f"{p}: cannot read scenario file ({exc.strerror})") from None
+    except UnicodeDecodeError:
+        raise InputError(f"{p}: not a text (UTF-8) TOML file") from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ValueError(f"{p}: not valid TOML ({exc})") from None
+        raise InputError(f"{p}: not valid TOML ({exc})") from None
     data.setdefault("name", p.stem)
     return validate_scenario(data, source=str(p))
 

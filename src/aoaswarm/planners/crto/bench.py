@@ -31,6 +31,7 @@ import numpy as np
 from ...core._validate import positive_int
 from ...core.noise import RangeDependentNoise
 from ...dynamics.constraints import Constraints
+from ...errors import InputError
 from ..base import PlanningContext
 from .base import SOLVERS
 from .exhaustive import joint_size
@@ -128,7 +129,7 @@ def bench_crto(
     solvers = list(solvers)
     for s in solvers:
         if s not in SOLVERS:
-            raise ValueError(f"`solvers` entries must be among {SOLVERS}, got {s!r}")
+            raise InputError(f"`solvers` entries must be among {SOLVERS}, got {s!r}")
     n = positive_int("n_headings", n_headings)
     S = positive_int("states", states)
     ctx = bench_context(n)
@@ -204,14 +205,14 @@ def parse_uavs(value) -> list[int]:
                 try:
                     a, b = int(lo), int(hi)
                 except ValueError:
-                    raise ValueError(bad) from None
+                    raise InputError(bad) from None
                 if b < a:
-                    raise ValueError(f"`uavs` range is empty: {value!r}")
+                    raise InputError(f"`uavs` range is empty: {value!r}")
                 return [positive_int("uavs", m) for m in range(a, b + 1)]
         try:
             return [positive_int("uavs", int(t)) for t in text.split(",")]
         except ValueError:
-            raise ValueError(bad) from None
+            raise InputError(bad) from None
     if isinstance(value, int | np.integer):
         return [positive_int("uavs", value)]
     return [positive_int("uavs", m) for m in value]

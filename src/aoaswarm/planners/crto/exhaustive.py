@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from ...errors import InputError
 from .base import HeadingProblem, criterion_of_sums, lex_argmin, lex_better
 
 #: default largest joint space the exhaustive solver accepts (31 headings: M <= 4)
@@ -29,7 +30,7 @@ def check_joint(n_headings: int, n_uavs: int, max_joint: int) -> int:
     """Return :math:`n^M`, or raise ``ValueError`` when it exceeds ``max_joint``."""
     size = joint_size(n_headings, n_uavs)
     if size > max_joint:
-        raise ValueError(
+        raise InputError(
             f"exhaustive CRTO refuses {n_headings}^{n_uavs} = {size:,} joint candidates "
             f"(> `max_joint` = {max_joint:,}); use solver='fast' or 'evolutionary', fewer "
             "`n_headings`, or raise `max_joint`"

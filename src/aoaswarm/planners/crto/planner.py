@@ -25,6 +25,7 @@ import numpy as np
 
 from ...core import fisher
 from ...core._validate import as_float_array, positive_int, positive_scalar
+from ...errors import InputError
 from ..base import Planner, PlanningContext, SwarmView, parse_flag
 from .base import OBJECTIVES, SOLVERS, HeadingSolution, build_problem
 from .evolutionary import solve_evolutionary
@@ -54,7 +55,7 @@ _PLANNER_OPTIONS = (
 
 def _choice(name: str, value, allowed) -> str:
     if not isinstance(value, str) or value not in allowed:
-        raise ValueError(f"`{name}` must be one of {tuple(allowed)}, got {value!r}")
+        raise InputError(f"`{name}` must be one of {tuple(allowed)}, got {value!r}")
     return value
 
 
@@ -64,7 +65,7 @@ def _int(name: str, value) -> int:
         try:
             value = int(value.strip())
         except ValueError:
-            raise ValueError(f"`{name}` must be a positive integer, got {value!r}") from None
+            raise InputError(f"`{name}` must be a positive integer, got {value!r}") from None
     return positive_int(name, value)
 
 
@@ -72,7 +73,7 @@ def _solver_options(solver: str, options: Mapping | None) -> dict:
     out = {}
     for key, val in dict(options or {}).items():
         if key not in _SOLVER_OPTIONS[solver]:
-            raise ValueError(
+            raise InputError(
                 f"unknown option {key!r} for solver {solver!r}; allowed: "
                 f"{_SOLVER_OPTIONS[solver] or 'none'}"
             )
@@ -143,7 +144,7 @@ def optimize_headings(
         ``feasible`` (B,).
     """
     if not isinstance(context, PlanningContext):
-        raise ValueError(f"`context` must be a PlanningContext, got {type(context).__name__}")
+        raise InputError(f"`context` must be a PlanningContext, got {type(context).__name__}")
     objective = _choice("objective", objective, OBJECTIVES)
     criterion = _choice("criterion", criterion, fisher.CRITERIA)
     solver = _choice("solver", solver, SOLVERS)
@@ -151,31 +152,31 @@ def optimize_headings(
     max_joint = positive_int("max_joint", max_joint)
     opts = _solver_options(solver, options)
     if rng is not None and not isinstance(rng, np.random.Generator):
-        raise ValueError(f"`rng` must be a numpy.random.Generator, got {type(rng).__name__}")
+        raise InputError(f"`rng` must be a numpy.random.Generator, got {type(rng).__name__}")
     if rng is None and (solver == "evolutionary" or opts.get("random_starts", 0) > 0):
-        raise ValueError(f"solver={solver!r} needs `rng` (a numpy.random.Generator)")
+        raise InputError(f"solver={solver!r} needs `rng` (a numpy.random.Generator)")
 
     p = as_float_array("positions", positions, last_dims=(-1, 2))
     u = as_float_array("headings", headings, last_dims=(-1,))
     e = as_float_array("estimate", estimate, last_dims=(2,))
     M = p.shape[-2]
     if M < 1:
-        raise ValueError(f"`positions` must hold at least one UAV, got shape {p.shape}")
+        raise InputError(f"`positions` must hold at least one UAV, got shape {p.shape}")
     if u.shape[-1] != M:
-        raise ValueError(
+        raise InputError(
             f"`headings` must have shape (..., {M}) to match `positions`, got {u.shape}"
         )
     shapes = [p.shape[:-2], u.shape[:-1], e.shape[:-1]]
     J0 = None
     if objective == "accumulated":
         if prior_info is None:
-            raise ValueError("objective='accumulated' needs `prior_info` (shape (B, 2, 2))")
+            raise InputError("objective='accumulated' needs `prior_info` (shape (B, 2, 2))")
         J0 = as_float_array("prior_info", prior_info, last_dims=(2, 2))
         shapes.append(J0.shape[:-2])
     try:
         batch = np.broadcast_shapes(*shapes)
     except ValueError as exc:
-        raise ValueError(
+        raise InputError(
             "batch shapes of `positions`, `headings`, `estimate`"
             + (", `prior_info`" if J0 is not None else "")
             + f" do not broadcast: {shapes}"
@@ -292,7 +293,7 @@ class CRTOPlanner(Planner):
         self.variance_term = parse_flag("variance_term", variance_term)
         for key in solver_options:
             if key not in _SOLVER_OPTIONS[self.solver]:
-                raise ValueError(
+                raise InputError(
                     f"unknown CRTO option {key!r}; valid: {', '.join(_PLANNER_OPTIONS)}, and for "
                     f"solver {self.solver!r}: {', '.join(_SOLVER_OPTIONS[self.solver]) or 'none'}"
                 )

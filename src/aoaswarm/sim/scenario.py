@@ -80,7 +80,7 @@ def _check_magnitude(name, value) -> None:
         for v in value:
             _check_magnitude(name, v)
     elif isinstance(value, int | float) and not isinstance(value, bool):
-        if abs(value) > MAX_MAGNITUDE:
+        if abs(value) > MAX_MAGNITUDE and not math.isinf(value):  # inf: fields allowing it
             raise InputError(f"`{name}` must be within +-{MAX_MAGNITUDE:g}, got {value!r}")
 
 
@@ -173,9 +173,11 @@ class ConstraintsConfig(_Config):
     """Constraints (eqs. 40-43) [m]; the turn limit is ``swarm.u_max_deg``."""
 
     r_low: float = Field(default=1000.0, ge=0)
-    r_high: float = Field(default=20000.0, gt=0)
+    r_high: float = Field(default=20000.0, gt=0, allow_inf_nan=True)  # inf: no limit
     c_low: float = Field(default=200.0, ge=0)
-    c_high: float = Field(default=20000.0, gt=0, description="(ours; the paper gives none)")
+    c_high: float = Field(
+        default=20000.0, gt=0, allow_inf_nan=True, description="(ours; the paper gives none)"
+    )  # inf: no limit
 
     @model_validator(mode="after")
     def _check(self):

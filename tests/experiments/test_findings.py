@@ -79,3 +79,17 @@ def test_straight_line_nearly_ties_crto_with_a_scatter_aware_estimator():
     assert better < 33, better
     ratio = np.median(_errors(straight)[:, 90]) / np.median(_errors(crto)[:, 90])
     assert ratio < 3.0, ratio
+
+
+def test_table1_angle_columns_are_not_one_angle_wrapped():
+    """Erratum 8: in most printed rows of the paper's Table 1, phi[0, 2pi] is not
+    phi[-pi, pi] wrapped to [0, 2pi) (row 1: 1.53 vs 0.96), so the table is not data."""
+    from aoaswarm.core.angles import wrap_2pi
+    from aoaswarm.experiments.figures_learning import PAPER_TABLE1
+
+    t = np.array(PAPER_TABLE1, dtype=float)
+    phi_pi, phi_2pi = t[:, [1, 6]], t[:, [2, 7]]
+    d = np.abs(np.asarray(wrap_2pi(phi_pi)) - phi_2pi)
+    d = np.minimum(d, 2 * np.pi - d)
+    assert d[0, 0] == pytest.approx(0.57, abs=1e-9)
+    assert np.count_nonzero(d < 0.02) <= 5, d  # at most a quarter of the 20 angles agree

@@ -9,9 +9,7 @@ study (``python -m aoaswarm.experiments.paper_training``), each with its command
 
 from __future__ import annotations
 
-import json
 from dataclasses import dataclass, field
-from importlib import resources
 
 from .figures_common import fmt
 
@@ -36,16 +34,18 @@ ERRATA_TESTS = {
     "3": "tests/core/test_core_geometry.py::test_m3_eq19_magnitudes_and_opposite_signs",
     "4": "tests/core/test_core_fisher.py::test_cd_form_and_eqs_13_15_agree_with_the_matrix",
     "5": "tests/core/test_core_fisher.py::test_fim_equals_finite_difference_gaussian_fim",
-    "8": "tests/experiments/test_reproduce_tiny.py::test_every_figure_table_and_report_written",
+    "8": "tests/experiments/test_findings.py::test_table1_angle_columns_are_not_one_angle_wrapped",
 }
 
 
 def study_results() -> dict | None:
-    """The committed results of the paper-mode training study (None if absent)."""
-    p = resources.files("aoaswarm.experiments") / "data" / "paper_training_study.json"
-    if not p.is_file():
+    """The committed results of the paper-mode training study
+    (:data:`aoaswarm.experiments.paper_training_results.STUDY`; None if absent)."""
+    try:
+        from .paper_training_results import STUDY
+    except ImportError:
         return None
-    return json.loads(p.read_text())
+    return STUDY
 
 
 def _claims(manifest: dict) -> dict:

@@ -36,6 +36,14 @@ class Parser(argparse.ArgumentParser):
     def error(self, message):  # argparse API
         self.exit(2, f"{self.prog}: error: {message}\n")
 
+    def parse_known_args(self, args=None, namespace=None):  # argparse API
+        ns, extra = super().parse_known_args(args, namespace)
+        for a in self._actions:  # "--opt=--" reaches a one-value option as a list
+            if isinstance(a, argparse._StoreAction) and a.nargs is None:
+                if isinstance(getattr(ns, a.dest, None), list):
+                    self.error(f"argument {'/'.join(a.option_strings)}: expected one value")
+        return ns, extra
+
 
 #: largest value of a positive number / count typed on the command line
 MAX_POSITIVE = 1e12

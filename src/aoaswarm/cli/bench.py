@@ -44,7 +44,7 @@ def run(args) -> int:
     from ..experiments.bench import BENCHMARKS, run_benchmarks
 
     names = list(BENCHMARKS) if "all" in args.names else list(dict.fromkeys(args.names))
-    if args.uavs:
+    if args.uavs is not None:
         from ..planners.crto.bench import parse_uavs
 
         parse_uavs(args.uavs)  # fail before any benchmark runs

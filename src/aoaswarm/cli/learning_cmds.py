@@ -76,19 +76,19 @@ def register(subparsers) -> None:
     t.set_defaults(func=run_train)
 
 
-def _int_opt(name, value, low):
-    if value is not None and value < low:
-        raise UsageError(f"--{name}: must be >= {low}, got {value}")
+def _int_opt(name, value, low, high=10**12):
+    if value is not None and not low <= value <= high:
+        raise UsageError(f"--{name}: must be in {low}..{high:g}, got {value}")
 
 
 def run_dataset(args) -> int:
     from ..learning.dataset import DatasetConfig, default_context
 
-    _int_opt("uavs", args.uavs, 2)
-    _int_opt("samples", args.samples, 1)
-    _int_opt("seed", args.seed, 0)
-    _int_opt("chunk-size", args.chunk_size, 1)
-    _int_opt("spot-check", args.spot_check, 0)
+    _int_opt("uavs", args.uavs, 2, 1000)
+    _int_opt("samples", args.samples, 1, 10**9)
+    _int_opt("seed", args.seed, 0, 2**63 - 1)
+    _int_opt("chunk-size", args.chunk_size, 1, 10**7)
+    _int_opt("spot-check", args.spot_check, 0, 10**6)
     if args.workers is None or args.workers < 1:
         raise UsageError(f"--workers: must be >= 1, got {args.workers}")
     if args.workers > 1 and args.scheduler:

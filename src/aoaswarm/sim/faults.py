@@ -22,7 +22,9 @@ UAV numbers are 1-based, as users say them; steps are times ``t = 0..K`` of the 
 - **sensor** fault of UAV ``i`` from ``step`` on: ``kind = "bias"`` adds ``bias_deg`` to its
   mean bearing :math:`\bar z_i \to \mathrm{wrap}(\bar z_i + b)`; ``kind = "stuck"`` repeats
   the mean bearing it measured at ``t = step`` for ever (its sample scatter is 0). The
-  estimators are not told: this measures their robustness to outlier bearings.
+  estimators are not told: this measures their robustness to outlier bearings. They are
+  **not** robust (BENCHMARKS.md, "faults"): no estimator gates bearings against its estimate,
+  so a stuck sensor raises the EKF's RMSE ~20x and makes the batch ML diverge, silently.
 """
 
 from __future__ import annotations

@@ -180,3 +180,27 @@ def test_empty_faults_config():
     f = FaultsConfig()
     assert f.empty and not f.affects_comms
     np.testing.assert_array_equal(f.active(3, 2), True)
+
+
+def test_result_records_active_and_safety_leaves_the_lost_uav_out(small3, tmp_path):
+    from aoaswarm.sim import load_results
+
+    k = 4
+    res = simulate_runs(_faulty(small3, lost=[{"uav": 2, "step": k}]), range(3))
+    assert res.active.shape == (3, small3.steps + 1, 3)
+    want = np.broadcast_to(np.arange(small3.steps + 1) < k, (3, small3.steps + 1))
+    np.testing.assert_array_equal(res.active[:, :, 1], want)
+    assert res.active[:, :, [0, 2]].all()
+    p = tmp_path / "r.nc"
+    res.save(p)
+    np.testing.assert_array_equal(load_results(p).active, res.active)
+    # a lost UAV parked inside R_l of the emitter is no safety violation after it is lost
+    from aoaswarm.sim.safety import evaluate_safety
+
+    pos = res.positions.copy()
+    pos[:, k:, 1] = res.emitter[:, k:] + 10.0
+    c = small3.constraint_set()
+    masked = evaluate_safety(pos, res.emitter, c, active=res.active).step_flags("range_low")
+    assert not masked[:, k + 1 :].any()
+    assert evaluate_safety(pos, res.emitter, c).step_flags("range_low")[:, k + 1 :].all()
+    assert simulate_runs(small3, range(3)).active is None

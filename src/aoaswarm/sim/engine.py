@@ -440,6 +440,7 @@ class _Loop:
             decision_wall_s=wall[: n - 1],
             interrupted=interrupted,
             local_estimates=None if out_local is None else out_local[:, :n],
+            active=None if not sc.faults.lost else np.repeat(sc.faults.active(n, M)[None], B, 0),
         )
 
 

@@ -17,6 +17,7 @@ from aoaswarm.core.angles import wrap_pi
 from aoaswarm.dynamics import Constraints, advance, candidate_headings, total_violation
 from aoaswarm.planners.base import PlanningContext, SwarmView
 from aoaswarm.planners.crto import CRTOPlanner, HeadingSolution, optimize_headings
+from aoaswarm.planners.safety import covariance_from_info
 
 NOISE = aw.RangeDependentNoise(a=0.01, snr0=10.0, r0=1000.0)
 
@@ -368,9 +369,16 @@ def test_planner_plans_within_the_turn_limit():
     u = p.plan(view, ctx, rng)
     assert u.shape == (6, 3)
     assert np.all(np.abs(wrap_pi(u - head)) <= ctx.constraints.u_max * (1 + 1e-12))
-    ref = optimize_headings(pos, head, est, ctx, solver="fast")
+    # the safe planner (default) is optimize_headings on the fallback tables, the estimate
+    # margin from view.info (zero information here: the margin cap)
+    cov = covariance_from_info(view.info)
+    ref = optimize_headings(pos, head, est, ctx, solver="fast", safety=True, cov=cov)
     np.testing.assert_array_equal(u, ref.headings)
     assert p.decision_time_s > 0.0
+    off = CRTOPlanner(safety="off")
+    off.reset(batch=6, n_uavs=3, context=ctx)
+    ref = optimize_headings(pos, head, est, ctx, solver="fast")
+    np.testing.assert_array_equal(off.plan(view, ctx, rng), ref.headings)
     # accumulated objective reads view.info
     acc = CRTOPlanner(objective="accumulated", solver="exhaustive", n_headings=7)
     info = np.broadcast_to(np.diag([1e3, 1e-3]), (6, 2, 2))
@@ -384,6 +392,8 @@ def test_planner_plans_within_the_turn_limit():
         n_headings=7,
         objective="accumulated",
         prior_info=info,
+        safety=True,
+        cov=covariance_from_info(info),
     )
     np.testing.assert_array_equal(u2, ref2.headings)
 
@@ -426,5 +436,6 @@ def test_accumulated_planner_tolerates_infinite_information():
     info[1] = np.inf  # singular estimator covariance in run 1
     p = CRTOPlanner(objective="accumulated", solver="exhaustive")
     u = p.plan(SwarmView(positions=pos, headings=head, estimate=est, info=info), ctx, rng)
-    inst = optimize_headings(pos, head, est, ctx, solver="exhaustive")
+    cov = covariance_from_info(info)  # no usable covariance in either run: the margin cap
+    inst = optimize_headings(pos, head, est, ctx, solver="exhaustive", safety=True, cov=cov)
     np.testing.assert_array_equal(u, inst.headings)

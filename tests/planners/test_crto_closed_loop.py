@@ -127,9 +127,15 @@ def test_three_uavs_end_near_the_optimal_geometry():
     R_l" (25 angles, H = 10 / 20): 0 / 13 %. The exact optimum is reachable under the
     constraints, but only through a multi-step outward manoeuvre that does not pay within
     the mission (``test_rearranging_at_r_low_does_not_pay_within_the_mission``).
+
+    This is the paper's one-step CRTO (``safety=False``). The safe planner (the default,
+    planners.safety) keeps every fallback orbit outside R_l: in 4 of these 30 runs it is in
+    an outward loop at step 160 (ranges up to 1.5 km; the loop an orbit outside R_l forces
+    when a UAV re-arranges), so "ends on the R_l circle" is a property of the one-step
+    planner only.
     """
     sc = _scenario("paper-3uav", RUNS_3, STEPS_3)
-    res = sim.run_simulation(sc, planner=CRTOPlanner(), seed=0)
+    res = sim.run_simulation(sc, planner=CRTOPlanner(safety=False), seed=0)
     noise = sc.planning_context().noise
     pos, em = res.positions[:, -1], res.emitter[:, -1]
     d = em[:, None, :] - pos

@@ -127,8 +127,9 @@ def test_sigint_keeps_the_finished_steps(tmp_path):
     reader = threading.Thread(target=pump, daemon=True)
     reader.start()
     deadline = time.monotonic() + 120
-    # wait until the progress bar shows finished steps, then press Ctrl-C
-    while not re.search(rb"\| *[1-9]\d*/20001", bytes(buf)):
+    # wait until the progress bar shows a finished decision (step 0 is the start, so at
+    # least 2/20001), then press Ctrl-C
+    while not re.search(rb"\| *([2-9]|[1-9]\d+)/20001", bytes(buf)):
         assert proc.poll() is None, bytes(buf).decode(errors="replace")
         assert time.monotonic() < deadline, "no progress within 120 s"
         time.sleep(0.05)

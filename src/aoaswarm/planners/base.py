@@ -14,6 +14,7 @@ import numpy as np
 from ..core._validate import positive_int, positive_scalar
 from ..core.noise import NoiseModel
 from ..dynamics.constraints import Constraints
+from ..dynamics.wind import DrydenWind
 from ..errors import InputError
 
 
@@ -67,7 +68,12 @@ class SwarmView:
 
 @dataclass(frozen=True)
 class PlanningContext:
-    """Fixed parameters a planner needs: motion, constraints, noise model."""
+    """Fixed parameters a planner needs: motion, constraints, noise model, wind.
+
+    ``wind`` is the scenario's wind model (None in calm air) and ``wind_prediction`` how the
+    safe planners predict it: ``"known"`` (the mean given), ``"estimated"`` (each UAV from
+    its own ground track) or ``"none"`` (planned as calm air).
+    """
 
     speed: float
     dt: float
@@ -75,6 +81,8 @@ class PlanningContext:
     noise: NoiseModel
     samples: int = 50
     n_headings: int = 31
+    wind: DrydenWind | None = None
+    wind_prediction: str = "none"
 
     def __post_init__(self):
         for name, unit in (("speed", "m/s"), ("dt", "s")):

@@ -12,6 +12,16 @@ so the UAV takes the feasible heading nearest to the estimate's bearing and circ
 UAVs decide in index order; UAV ``i`` counts the collision / comms violation (eqs. 42-43)
 against the next positions already chosen by UAVs ``< i`` (a greedy sequential rule:
 each pair is checked once, by its later UAV).
+
+**Safety** (option ``safety``, default on; :mod:`aoaswarm.planners.safety`). The violation
+is that of each candidate's fallback (orbit in calm air, outbound in wind) against the
+estimate widened by its covariance margin: UAV ``i`` checks its range and its pairs with
+the fallbacks of the headings UAVs ``< i`` chose and with the *continuation* of the
+fallbacks UAVs ``> i`` committed to at the previous decision (turning on in the direction
+of their last fallback). That continuation was checked against UAV ``i``'s own continuation
+one step earlier, so each UAV keeps a safe move (recursive feasibility). The direct
+heading wins when it is safe; otherwise the safe candidate nearest the estimate's bearing;
+least violation only when none is safe (flagged in :attr:`StraightLinePlanner.last_unsafe`).
 """
 
 from __future__ import annotations
@@ -21,7 +31,8 @@ import numpy as np
 from ..core.angles import wrap_pi
 from ..dynamics.kinematics import candidate_headings
 from ..errors import InputError
-from .base import Planner, PlanningContext, SwarmView
+from . import safety as _safety
+from .base import Planner, PlanningContext, SwarmView, parse_flag
 
 #: violations within this many metres are treated as equal (ties go to the bearing)
 _TIE_M = 1e-9
@@ -34,17 +45,30 @@ class StraightLinePlanner(Planner):
     ----------
     n_headings : int, optional
         Grid candidates per UAV besides the direct heading (default ``context.n_headings``).
+    safety : bool
+        Keep a safe fallback (module docstring; default True). ``False``: one-step
+        feasibility (the negative control).
     """
 
     name = "straight"
     centralized = False
 
-    def __init__(self, *, n_headings=None):
+    def __init__(self, *, n_headings=None, safety=True):
         if n_headings is not None:
             n_headings = int(n_headings)
             if n_headings < 1:
                 raise InputError(f"`n_headings` must be >= 1, got {n_headings}")
         self.n_headings = n_headings
+        self.safety = parse_flag("safety", safety)
+        self._wind = _safety.WindPredictor()
+        self._dir: np.ndarray | None = None
+        #: (B,) bool of the last decision: some UAV had no candidate with a safe fallback
+        self.last_unsafe: np.ndarray | None = None
+
+    def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:
+        self._wind.reset(context, batch, n_uavs)
+        self._dir = None
+        self.last_unsafe = None
 
     def plan(self, view: SwarmView, context: PlanningContext, rng=None) -> np.ndarray:
         """Next headings ``(B, M)``; uses each UAV's own position and estimate when given.
@@ -66,6 +90,8 @@ class StraightLinePlanner(Planner):
         delta = wrap_pi(beta - u)  # turn needed to face the estimate
         direct = wrap_pi(u + np.clip(delta, -c.u_max, c.u_max))
         n = self.n_headings or context.n_headings
+        if self.safety:
+            return self._plan_safe(view, context, pos, u, est, beta, delta, direct, n)
         out = np.empty((B, M))
         chosen = np.empty((B, M, 2))
         for i in range(M):
@@ -89,6 +115,55 @@ class StraightLinePlanner(Planner):
                     c,
                 )
                 out[bad, i], chosen[bad, i] = h, p
+        return out
+
+    def _plan_safe(self, view, context, pos, u, est, beta, delta, direct, n):
+        """Sequential choice on the fallback tables (module docstring)."""
+        c = context.constraints
+        B, M = u.shape
+        cov = _safety.covariance_from_info(view.info)
+        fc = self._wind(pos, u, view.step, context)
+        cs = _safety.with_slack(c)
+        kw = dict(speed=context.speed, dt=context.dt, constraints=cs, cov=cov, forecast=fc)
+        kw["grid_step"] = 2.0 * c.u_max / (n - 1) if n > 1 else None
+        if self._dir is None or self._dir.shape != (B, M):
+            self._dir = _safety.fallback_directions(pos, u[..., None], np.zeros(1), est, c.u_max)[
+                ..., 0
+            ]
+        # fixed choices: the continuation of each UAV's fallback until it chooses
+        fixed_u = wrap_pi(u + self._dir * c.u_max)
+        fixed_off = self._dir * c.u_max
+        grid_off = np.linspace(-c.u_max, c.u_max, n) if n > 1 else np.zeros(1)
+        out = np.empty((B, M))
+        unsafe = np.zeros(B, dtype=bool)
+        for i in range(M):
+            cand = np.concatenate([direct[:, i, None], wrap_pi(u[:, i, None] + grid_off)], -1)
+            off = np.concatenate(
+                [delta[:, i, None].clip(-c.u_max, c.u_max), np.broadcast_to(grid_off, (B, n))], -1
+            )
+            sl = slice(i, i + 1)
+            kw_i = dict(kw, forecast=None if fc is None else fc.uavs(sl))
+            fa = _safety.fallbacks(pos[:, sl], cand[:, None], off[:, None], est[:, sl], **kw_i)
+            v = fa.unary[:, 0]
+            worst = v
+            others = np.array([j for j in range(M) if j != i], dtype=np.int64)
+            if others.size:
+                fb = _safety.fallbacks(pos, fixed_u[..., None], fixed_off[..., None], est, **kw)
+                pv = _safety.pair_table(fa, np.zeros_like(others), fb, others, cs)[..., 0]
+                v = v + pv.sum(axis=1)
+                worst = np.maximum(worst, pv.max(axis=1))
+            miss = np.abs(wrap_pi(cand - beta[:, i, None]))
+            best = v.min(axis=-1, keepdims=True)
+            k = np.argmin(np.where(v <= best + _TIE_M, miss, np.inf), axis=-1)
+            rows = np.arange(B)
+            unsafe |= worst[rows, k] > _safety.SLACK_M
+            out[:, i] = wrap_pi(cand[rows, k])
+            fixed_u[:, i] = out[:, i]
+            fixed_off[:, i] = off[rows, k]
+            self._dir[:, i] = _safety.fallback_directions(
+                pos[:, sl], out[:, i, None, None], fixed_off[:, i, None, None], est[:, sl], c.u_max
+            )[:, 0, 0]
+        self.last_unsafe = unsafe
         return out
 
     @staticmethod

@@ -294,6 +294,8 @@ class _Loop:
         v_range = np.zeros((B, K, M))
         v_true = np.zeros((B, K, M))
         v_pair = np.zeros((B, K, n_pair))
+        v_unsafe = np.zeros((B, K), dtype=bool)
+        reports_unsafe = False
         wall = np.zeros(K)
 
         bound = TruthBound(sc, B)
@@ -366,14 +368,20 @@ class _Loop:
                 )
                 t0 = time.perf_counter()
                 if pl.per_run_rng:
-                    u_plan = np.concatenate(
-                        [
-                            np.asarray(pl.plan(_view_slice(view, b), ctx, plan_rngs[b]))
-                            for b in range(B)
-                        ]
-                    )
+                    parts = []
+                    for b in range(B):
+                        parts.append(np.asarray(pl.plan(_view_slice(view, b), ctx, plan_rngs[b])))
+                        flag = getattr(pl, "last_unsafe", None)
+                        if flag is not None:  # the safe planners' report (planners.safety)
+                            reports_unsafe = True
+                            v_unsafe[b, t] = bool(np.any(flag))
+                    u_plan = np.concatenate(parts)
                 else:
                     u_plan = np.asarray(pl.plan(view, ctx, plan_rngs[0]), dtype=np.float64)
+                    flag = getattr(pl, "last_unsafe", None)
+                    if flag is not None:
+                        reports_unsafe = True
+                        v_unsafe[:, t] = np.asarray(flag, dtype=bool).reshape(B)
                 wall[t] = time.perf_counter() - t0
                 if u_plan.shape != (B, M) or not np.all(np.isfinite(u_plan)):
                     raise ValueError(
@@ -436,6 +444,7 @@ class _Loop:
                 range=v_range[:, : n - 1],
                 range_true=v_true[:, : n - 1],
                 pair=v_pair[:, : n - 1],
+                unsafe=v_unsafe[:, : n - 1] if reports_unsafe else None,
             ),
             decision_wall_s=wall[: n - 1],
             interrupted=interrupted,

@@ -48,12 +48,17 @@ class Violations:
         The same against the true emitter.
     pair : ndarray, shape (B, K, P)
         Collision + comms violation (eqs. 42-43) of the reached positions.
+    unsafe : ndarray of bool, shape (B, K), optional
+        Decisions at which a safe planner found no candidate whose fallback keeps the
+        constraints (it took the least violation; :mod:`aoaswarm.planners.safety`). None
+        where the planner does not report it (``safety=off``).
     """
 
     turn: np.ndarray
     range: np.ndarray
     range_true: np.ndarray
     pair: np.ndarray
+    unsafe: np.ndarray | None = None
 
     @property
     def total(self) -> np.ndarray:
@@ -277,6 +282,8 @@ class SimulationResult:
         for name in ("min_pair_distance", "max_pair_distance", "min_range", "max_range"):
             data[f"safety_step_{name}"] = (("run", "step"), getattr(sf, f"step_{name}_m"))
         data["safety_violating"] = (("run", "step"), sf.violating.astype(np.int8))
+        if v.unsafe is not None:
+            data["planner_unsafe"] = (("run", "decision"), v.unsafe.astype(np.int8))
         coords = {
             "run": np.asarray(self.run_index, dtype=np.int64),
             "step": np.arange(K1),
@@ -329,6 +336,7 @@ class SimulationResult:
                 range=ds["violation_range"].values,
                 range_true=ds["violation_range_true"].values,
                 pair=ds["violation_pair"].values,
+                unsafe=ds["planner_unsafe"].values.astype(bool) if "planner_unsafe" in ds else None,
             ),
             decision_wall_s=ds["decision_wall_s"].values,
             interrupted=bool(int(a.get("interrupted", 0))),
@@ -390,7 +398,10 @@ def merge_results(parts) -> SimulationResult:
         **{
             f: cat(lambda p, f=f: getattr(p.violations, f))
             for f in ("turn", "range", "range_true", "pair")
-        }
+        },
+        unsafe=None
+        if any(p.violations.unsafe is None for p in parts)
+        else cat(lambda p: p.violations.unsafe),
     )
     le = None
     if first.local_estimates is not None:

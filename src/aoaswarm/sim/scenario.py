@@ -242,6 +242,11 @@ class WindConfig(_Config):
     airspeed: float | None = Field(
         default=None, gt=0, description="V [m/s]; default the swarm speed (ours)"
     )
+    prediction: Literal["known", "estimated", "none"] = Field(
+        default="known",
+        description="how the safe planners predict the mean wind: given (known), from each "
+        "UAV's ground track (estimated), or not at all (none)",
+    )
 
     def build(self, speed: float) -> DrydenWind:
         return DrydenWind(
@@ -344,6 +349,8 @@ class Scenario(_Config):
             noise=self.noise_model(),
             samples=self.noise.samples,
             n_headings=self.swarm.n_headings,
+            wind=self.wind_model(),
+            wind_prediction=self.wind.prediction if self.wind.enabled else "none",
         )
 
     def wind_model(self) -> DrydenWind | None:

@@ -29,6 +29,7 @@ import numpy as np
 from ...core import fisher
 from ...dynamics.constraints import Constraints
 from ...dynamics.kinematics import advance, candidate_headings
+from .. import safety as _safety
 
 OBJECTIVES = ("instantaneous", "accumulated")
 SOLVERS = ("exhaustive", "evolutionary", "fast")
@@ -131,6 +132,17 @@ class HeadingProblem:
                     v = v + self.pair[bb, i, k, index[..., i], index[..., k]]
         return v
 
+    def max_term(self, index: np.ndarray) -> np.ndarray:
+        """Largest single violation term [m] (one UAV or one pair) of joint choices ``(B, M)``."""
+        B, M, _ = self.c.shape
+        b = np.arange(B)
+        out = self.unary[b[:, None], np.arange(M), index].max(axis=-1)
+        for i in range(M - 1):
+            for k in range(i + 1, M):
+                if self.pair_active[:, i, k].any():
+                    out = np.maximum(out, self.pair[b, i, k, index[:, i], index[:, k]])
+        return out
+
     def evaluate(self, index: np.ndarray):
         """``(violation, value)`` of joint choices ``index`` of shape ``(B, ..., M)``."""
         return self.violation(index), fisher.criterion_from_sums(*self.sums(index), self.criterion)
@@ -150,8 +162,17 @@ def build_problem(
     criterion: str,
     prior_info=None,
     variance_term: bool = True,
+    safety: bool = False,
+    cov=None,
+    forecast=None,
 ) -> HeadingProblem:
-    """Tabulate the heading problem (inputs already validated; shapes in the module doc)."""
+    """Tabulate the heading problem (inputs already validated; shapes in the module doc).
+
+    With ``safety`` the violation tables are those of each candidate's fallback
+    (:func:`aoaswarm.planners.safety.fallback_tables`, against the estimate widened by
+    ``cov`` and the wind ``forecast``): a joint choice is feasible only if every UAV and
+    every pair keeps a safe fallback.
+    """
     p = np.asarray(positions, dtype=np.float64)
     e = np.asarray(estimate, dtype=np.float64)
     B, M, _ = p.shape
@@ -171,6 +192,31 @@ def build_problem(
     if on_top.any():
         c, x, y = (np.where(on_top, 0.0, t) for t in (c, x, y))
     c, x, y = (t.reshape(B, M, n_headings) for t in (c, x, y))
+    prior = np.zeros((B, 3))
+    if prior_info is not None:
+        J0 = np.asarray(prior_info, dtype=np.float64)
+        prior[:, 0] = J0[:, 0, 0] + J0[:, 1, 1]
+        prior[:, 1] = J0[:, 0, 0] - J0[:, 1, 1]
+        prior[:, 2] = J0[:, 0, 1] + J0[:, 1, 0]
+    if safety:
+        offsets = candidate_headings(np.zeros(1), u_max=constraints.u_max, n_headings=n_headings)
+        tab = _safety.fallback_tables(
+            p,
+            cand,
+            offsets[0],
+            e,
+            speed=speed,
+            dt=dt,
+            constraints=_safety.with_slack(constraints),
+            cov=cov,
+            forecast=forecast,
+        )
+        pair = np.zeros((B, M, M, n_headings, n_headings))
+        if tab.I.size:
+            pair[:, tab.I, tab.K] = tab.pair
+            pair[:, tab.K, tab.I] = tab.pair.transpose(0, 1, 3, 2)
+        active = pair.reshape(B, M, M, -1).max(axis=-1) > 0.0
+        return HeadingProblem(cand, c, x, y, prior, tab.unary, pair, active, criterion)
     r = np.sqrt(r2).reshape(B, M, n_headings)
     unary = np.maximum(constraints.r_low - r, 0.0) + np.maximum(r - constraints.r_high, 0.0)
     # pair[b, i, k, s, t] = violation of UAV i at candidate s with UAV k at candidate t.
@@ -193,12 +239,6 @@ def build_problem(
         pair[:, I, K] = v
         pair[:, K, I] = v.transpose(0, 1, 3, 2)
     active = pair.reshape(B, M, M, -1).max(axis=-1) > 0.0
-    prior = np.zeros((B, 3))
-    if prior_info is not None:
-        J0 = np.asarray(prior_info, dtype=np.float64)
-        prior[:, 0] = J0[:, 0, 0] + J0[:, 1, 1]
-        prior[:, 1] = J0[:, 0, 0] - J0[:, 1, 1]
-        prior[:, 2] = J0[:, 0, 1] + J0[:, 1, 0]
     return HeadingProblem(cand, c, x, y, prior, unary, pair, active, criterion)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from ...core import fisher
 from ...core._validate import as_float_array, positive_int, positive_scalar
 from ...errors import InputError
+from .. import safety as _safety
 from ..base import Planner, PlanningContext, SwarmView, parse_flag
 from .base import OBJECTIVES, SOLVERS, HeadingSolution, build_problem
 from .evolutionary import solve_evolutionary
@@ -50,6 +51,7 @@ _PLANNER_OPTIONS = (
     "comms_latency_s",
     "max_joint",
     "variance_term",
+    "safety",
 )
 
 
@@ -101,6 +103,9 @@ def optimize_headings(
     max_joint: int = MAX_JOINT,
     variance_term: bool = True,
     options: Mapping | None = None,
+    safety: bool = False,
+    cov=None,
+    forecast=None,
 ) -> HeadingSolution:
     r"""Best next headings of every UAV (see the module docstring for the problem).
 
@@ -136,6 +141,18 @@ def optimize_headings(
         Solver settings: evolutionary ``population``, ``generations``, ``elite``,
         ``crossover``, ``mutation``; fast ``spread_starts``, ``max_sweeps``, ``max_rounds``,
         ``random_starts``, ``pair_starts``.
+    safety : bool
+        Hold the constraints on each candidate's fallback (:mod:`aoaswarm.planners.safety`):
+        the joint choice must leave every UAV and every pair a safe fallback; the least
+        (fallback) violation wins only when no joint choice does.
+    cov : array_like, shape (B, 2, 2), optional
+        Estimate covariance for the safety margin (None: no estimate margin).
+    forecast : WindForecast, optional
+        Predicted wind (None: calm air, the orbit fallback).
+
+    With ``safety``, ``violation`` is that of the fallbacks against the limits tightened by
+    :data:`~aoaswarm.planners.safety.SLACK_M` and ``feasible`` says that no UAV's or pair's
+    fallback breaks the limits themselves.
 
     Returns
     -------
@@ -192,11 +209,16 @@ def optimize_headings(
         J0 = np.broadcast_to(J0, (*batch, 2, 2)).reshape(B, 2, 2)
 
     per_state = M * M * n * n + 8 * M * n
+    if safety and forecast is not None:  # the outbound rollout of every candidate pair
+        per_state += 8 * M * M * n * n * (_safety.outbound_steps(context.constraints.u_max) + 2)
+    if cov is not None:
+        cov = np.broadcast_to(np.asarray(cov, dtype=np.float64), (*batch, 2, 2)).reshape(B, 2, 2)
     step = max(1, _TABLE_ELEMENTS // per_state)
     idx = np.zeros((B, M), dtype=np.int64)
     heads = np.zeros((B, M))
     value = np.zeros(B)
     viol = np.zeros(B)
+    unsafe = np.zeros(B, dtype=bool)
     n_eval = 0
     for lo in range(0, B, step):
         sl = slice(lo, min(lo + step, B))
@@ -213,6 +235,9 @@ def optimize_headings(
             criterion=criterion,
             prior_info=None if J0 is None else J0[sl],
             variance_term=bool(variance_term),
+            safety=bool(safety),
+            cov=None if cov is None else cov[sl],
+            forecast=None if forecast is None else forecast.rows(sl),
         )
         if solver == "exhaustive":
             ix, n_eval = solve_exhaustive(prob, max_joint=max_joint)
@@ -222,13 +247,15 @@ def optimize_headings(
             ix, n_eval = solve_fast(prob, rng=rng, **opts)
         v, f = prob.evaluate(ix)
         idx[sl], viol[sl], value[sl] = ix, v, f
+        if safety:  # safe = every fallback keeps the limits, within the planning slack
+            unsafe[sl] = prob.max_term(ix) > _safety.SLACK_M
         heads[sl] = np.take_along_axis(prob.candidates, ix[..., None], axis=-1)[..., 0]
     return HeadingSolution(
         headings=heads.reshape(*batch, M),
         index=idx.reshape(*batch, M),
         value=value.reshape(batch),
         violation=viol.reshape(batch),
-        feasible=(viol == 0.0).reshape(batch),
+        feasible=(~unsafe if safety else viol == 0.0).reshape(batch),
         solver=solver,
         n_evaluations=int(n_eval),
     )
@@ -255,6 +282,11 @@ class CRTOPlanner(Planner):
         Exhaustive solver's limit on :math:`n^M`.
     variance_term : bool
         Include the range-dependent variance information.
+    safety : bool
+        Choose only joint headings that keep a safe fallback for every UAV and pair
+        (:mod:`aoaswarm.planners.safety`; default True). ``False`` is the one-step
+        feasibility of the paper (the negative control). Decisions where no joint choice is
+        safe are flagged in :attr:`last_unsafe` (and in the simulation result).
     **solver_options
         Passed to the solver (see :func:`optimize_headings`).
 
@@ -276,6 +308,7 @@ class CRTOPlanner(Planner):
         comms_latency_s=0.0,
         max_joint=MAX_JOINT,
         variance_term=True,
+        safety=True,
         **solver_options,
     ):
         self.objective = _choice("objective", objective, OBJECTIVES)
@@ -291,6 +324,10 @@ class CRTOPlanner(Planner):
         self.comms_latency_s = positive_scalar("comms_latency_s", comms_latency_s, allow_zero=True)
         self.max_joint = _int("max_joint", max_joint)
         self.variance_term = parse_flag("variance_term", variance_term)
+        self.safety = parse_flag("safety", safety)
+        self._wind = _safety.WindPredictor()
+        #: (B,) bool of the last decision: no joint choice had a safe fallback
+        self.last_unsafe: np.ndarray | None = None
         for key in solver_options:
             if key not in _SOLVER_OPTIONS[self.solver]:
                 raise InputError(
@@ -321,6 +358,8 @@ class CRTOPlanner(Planner):
     def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:
         self._n_uavs = int(n_uavs)
         self._wall_s, self._states, self._calls = 0.0, 0, 0
+        self._wind.reset(context, batch, n_uavs)
+        self.last_unsafe = None
         if self.solver == "exhaustive":
             n = self.n_headings or context.n_headings
             check_joint(n, n_uavs, self.max_joint)
@@ -334,6 +373,8 @@ class CRTOPlanner(Planner):
         *,
         info=None,
         rng: np.random.Generator | None = None,
+        cov=None,
+        forecast=None,
     ) -> HeadingSolution:
         """:func:`optimize_headings` with this planner's settings."""
         return optimize_headings(
@@ -350,6 +391,9 @@ class CRTOPlanner(Planner):
             max_joint=self.max_joint,
             variance_term=self.variance_term,
             options=self.solver_options,
+            safety=self.safety,
+            cov=cov,
+            forecast=forecast,
         )
 
     def plan(self, view: SwarmView, context: PlanningContext, rng: np.random.Generator):
@@ -362,7 +406,21 @@ class CRTOPlanner(Planner):
             bad = ~np.all(np.isfinite(info), axis=(-2, -1))
             if bad.any():
                 info = np.where(bad[..., None, None], 0.0, info)
-        sol = self.solve(view.positions, view.headings, view.estimate, context, info=info, rng=rng)
+        cov = forecast = None
+        if self.safety:
+            cov = _safety.covariance_from_info(view.info)
+            forecast = self._wind(view.positions, view.headings, view.step, context)
+        sol = self.solve(
+            view.positions,
+            view.headings,
+            view.estimate,
+            context,
+            info=info,
+            rng=rng,
+            cov=cov,
+            forecast=forecast,
+        )
+        self.last_unsafe = ~sol.feasible.reshape(-1) if self.safety else None
         self._wall_s += time.perf_counter() - t0
         self._states += int(np.prod(sol.value.shape, dtype=np.int64))
         self._calls += 1

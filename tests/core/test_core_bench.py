@@ -23,6 +23,19 @@ KEYS = {
     "target_receiver_evals_per_s",
     "meets_target",
     "load_avg_1min",
+    "public_kernel",
+    "public_kernel_first_call",
+    "compiled_receiver_evals_per_s",
+    "compiled_receiver_evals_per_cpu_s",
+    "chunked_receiver_evals_per_s",
+    "chunked_receiver_evals_per_cpu_s",
+    "numpy_one_pass_receiver_evals_per_s",
+    "public_over_chunked",
+    "compiled_over_chunked",
+    "compiled_over_chunked_cpu",
+    "compiled_equals_chunked",
+    "compiled_target_receiver_evals_per_s",
+    "compiled_meets_target",
 }
 
 
@@ -36,8 +49,11 @@ def test_registry_entries_resolve_and_accept_their_quick_arguments():
 
 
 def test_fisher_bench_small_run_agrees_with_reference():
-    out = bench.bench_fisher(configs=3000, reference_configs=1000, repeats=1, receivers=5)
+    out = bench.bench_fisher(
+        configs=3000, reference_configs=1000, repeats=1, receivers=5, scaling=False, startup=False
+    )
     assert set(out) == KEYS
+    assert out["compiled_equals_chunked"]
     assert out["configs"] == 3000 and out["receivers"] == 5
     assert out["receiver_evals_per_s"] > 0 and out["speedup_vs_reference"] > 0
     # the fast kernel and the trigonometric matrix inverse agree (cond(J) of these scenes is
@@ -69,3 +85,13 @@ def test_bench_cli_unknown_name_exits_2(capsys):
     assert exc.value.code == 2
     err = capsys.readouterr().err
     assert len(err.strip().splitlines()) == 1 and "NAME" in err
+
+
+def test_fisher_scaling_table_and_startup_cost():
+    rows = bench.fisher_scaling(receivers=3, batches=(1, 100), budget_s=0.001)
+    assert [r["configs"] for r in rows] == [1, 100]
+    for r in rows:
+        assert all(r[k] > 0 for k in ("public", "numpy", "chunked", "compiled"))
+    start = bench.fisher_startup()
+    # compiling takes longer than loading the cache; both are real, positive times
+    assert 0 < start["cached_s"] < start["compile_s"]

@@ -1,5 +1,6 @@
 """Fisher information and CRLB (paper eqs. 3-15, DESIGN section 4)."""
 
+import functools
 import itertools
 import warnings
 
@@ -198,8 +199,11 @@ def test_singular_information_gives_inf_without_nan_or_warning(case):
         P = fisher.crlb(sensors, emitter, noise, variance_term=vt)
         det = fisher.det_fim(sensors, emitter, noise, variance_term=vt)
         crits = [fisher.criterion_of(J, c) for c in fisher.CRITERIA]
-        chunked = fisher.trace_crlb_chunked(sensors[None], emitter[None], noise, variance_term=vt)
-    assert tr == np.inf and me == np.inf and chunked[0] == np.inf
+        chunked = [
+            fisher.evaluate(sensors[None], emitter[None], noise, variance_term=vt, kernel=k)
+            for k in ("chunked", "compiled")
+        ]
+    assert tr == np.inf and me == np.inf and all(c[0] == np.inf for c in chunked)
     assert all(c == np.inf for c in crits)
     assert np.all(P == np.inf)
     assert det >= 0.0 and det <= 1e-12 * np.trace(J) ** 2
@@ -255,7 +259,9 @@ BAD = [
         fisher.max_eig_crlb,
         fisher.information_sums,
         fisher.coefficients,
-        fisher.trace_crlb_chunked,
+        functools.partial(fisher.evaluate, kernel="chunked"),
+        functools.partial(fisher.evaluate, kernel="compiled"),
+        functools.partial(fisher.evaluate, kernel="compiled", output="sums"),
     ],
 )
 def test_bad_inputs_raise_value_error_naming_the_argument(func, kwargs, match):
@@ -269,7 +275,11 @@ def test_bad_inputs_raise_value_error_naming_the_argument(func, kwargs, match):
 def test_sensor_on_emitter_names_sensor_and_batch_index():
     s = np.full((2, 3, 4, 2), 100.0)
     s[1, 2, 3] = 0.0
-    for func in (fisher.fim, fisher.trace_crlb_chunked):
+    for func in (
+        fisher.fim,
+        functools.partial(fisher.evaluate, kernel="chunked"),
+        functools.partial(fisher.evaluate, kernel="compiled", output="det_fim"),
+    ):
         with pytest.raises(ValueError, match=r"`sensors` index 3 \(batch index \(1, 2\)\)"):
             func(s, np.zeros(2), NOISES["paper"])
 
@@ -282,7 +292,11 @@ def test_bad_criterion_and_matrix_shapes():
     with pytest.raises(ValueError, match=r"`J` must have shape"):
         fisher.crlb_of(np.eye(3))
     with pytest.raises(ValueError, match="`chunk`"):
-        fisher.trace_crlb_chunked(np.ones((1, 2)), np.zeros(2), NOISES["paper"], chunk=0)
+        fisher.evaluate(np.ones((1, 2)), np.zeros(2), NOISES["paper"], chunk=0)
+    with pytest.raises(ValueError, match="`kernel`"):
+        fisher.evaluate(np.ones((1, 2)), np.zeros(2), NOISES["paper"], kernel="gpu")
+    with pytest.raises(ValueError, match="`output`"):
+        fisher.evaluate(np.ones((1, 2)), np.zeros(2), NOISES["paper"], output="fim")
 
 
 @pytest.mark.parametrize("m", [1, 3, 8, 13])
@@ -302,8 +316,11 @@ def test_batched_equals_looped_bit_for_bit(m):
             np.testing.assert_array_equal(a[idx], b)
     # chunks of any size give the same bits as the whole batch
     flat_s, flat_t = s.reshape(12, m, 2), t.reshape(12, 2)
-    whole = fisher.trace_crlb_chunked(flat_s, flat_t, noise, chunk=12)
-    np.testing.assert_array_equal(fisher.trace_crlb_chunked(flat_s, flat_t, noise, chunk=5), whole)
+    whole = fisher.evaluate(flat_s, flat_t, noise, kernel="chunked", chunk=12)
+    np.testing.assert_array_equal(
+        fisher.evaluate(flat_s, flat_t, noise, kernel="chunked", chunk=5), whole
+    )
+    np.testing.assert_array_equal(fisher.evaluate(flat_s, flat_t, noise, kernel="compiled"), whole)
     np.testing.assert_array_equal(fisher.trace_crlb(flat_s, flat_t, noise), whole)
     # broadcasting: one swarm, many emitters; many swarms, one emitter
     many_t = rng.uniform(-1e3, 1e3, (6, 2))
@@ -322,12 +339,12 @@ def test_chunked_equals_unchunked(criterion):
     want = fisher.criterion_from_sums(*fisher.information_sums(s, t, noise, samples=4), criterion)
     for chunk in (1, 64, 1000, 4096):
         for check in (True, False):
-            got = fisher.trace_crlb_chunked(
-                s, t, noise, samples=4, chunk=chunk, criterion=criterion, check=check
+            got = fisher.evaluate(
+                s, t, noise, samples=4, chunk=chunk, output=criterion, check=check, kernel="chunked"
             )
             assert got.shape == (5, 301)
             np.testing.assert_allclose(got, want, rtol=1e-12)
-    got = fisher.trace_crlb_chunked(s[0, 0], t, noise)  # broadcast swarm over emitters
+    got = fisher.evaluate(s[0, 0], t, noise, kernel="chunked")  # broadcast swarm over emitters
     np.testing.assert_allclose(got, fisher.trace_crlb(s[0, 0], t, noise), rtol=1e-12)
 
 
@@ -398,3 +415,12 @@ def test_accumulate_with_prior():
         fisher.accumulate(J, axis=-1)
     with pytest.raises(ValueError, match="`prior`"):
         fisher.accumulate(J, prior=np.ones((3, 2, 2)))
+
+
+def test_trace_crlb_chunked_is_a_deprecated_alias():
+    rng = np.random.default_rng(24)
+    s, t = random_scene(rng, 4, (40,))
+    noise = NOISES["paper"]
+    with pytest.deprecated_call():
+        got = fisher.trace_crlb_chunked(s, t, noise, samples=3, chunk=7, criterion="max_eig")
+    np.testing.assert_array_equal(got, fisher.max_eig_crlb(s, t, noise, samples=3))

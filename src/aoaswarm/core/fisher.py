@@ -20,15 +20,21 @@ and ``samples`` independent samples multiply :math:`J`. With :math:`c_i = g_i + 
 Shapes: sensors ``(..., M, 2)``, emitter ``(..., 2)``, FIMs ``(..., 2, 2)``; every function
 broadcasts over leading batch dimensions. Singular information gives ``inf`` (never NaN).
 
-Hot paths: :func:`information_sums` and :func:`coefficients` take ``check=False`` for inputs
-the caller has validated; :func:`trace_crlb_chunked` evaluates huge batches in cache-sized
-chunks. The sums are formed from the offsets without trigonometry:
+Speed: the public functions pick their kernel from the batch size themselves (see
+:func:`kernel_for`): one numpy pass for small batches, cache-sized chunks from
+:data:`CHUNK_MIN` configurations, and the compiled kernel of
+:mod:`aoaswarm.core._fisher_kernels` (numba, bit-identical to the numpy kernel, which stays
+the reference) from :data:`COMPILED_MIN_EVALS` receiver evaluations or once it is loaded.
+:func:`information_sums` and :func:`coefficients` take ``check=False`` for inputs the caller
+has validated. The sums are formed from the offsets without trigonometry:
 :math:`d_i \cos 2\phi_i = w_i (\Delta x_i^2 - \Delta y_i^2)` and :math:`d_i \sin 2\phi_i =
 2 w_i \Delta x_i \Delta y_i` with :math:`w_i = d_i / r_i^2`, receiver-major (``(M, ...)``)
 so that every operation runs over long contiguous rows.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import numpy as np
 
@@ -41,8 +47,20 @@ SINGULAR_RTOL = 1e-12
 
 CRITERIA = ("trace", "det", "max_eig")
 
-#: default chunk (configurations) of :func:`trace_crlb_chunked`; ~0.3 MB per temporary at M = 8
+#: configurations per chunk of the chunked numpy kernel; ~0.3 MB per temporary at M = 8
 DEFAULT_CHUNK = 4096
+
+#: batch size (configurations) from which the numpy path runs in chunks (below one chunk
+#: both are the same computation; measured: BENCHMARKS.md, fisher)
+CHUNK_MIN = DEFAULT_CHUNK
+
+#: receiver evaluations (this batch plus what the numpy kernels have done in this process)
+#: from which the public functions load the compiled kernel: numba's import and the cached
+#: kernel cost ~0.5 s once per process, what the chunked numpy kernel needs for ~2e7
+#: evaluations (BENCHMARKS.md, fisher); once loaded it serves every batch from
+#: :data:`COMPILED_WARM_MIN_EVALS` evaluations (it is faster at every size measured)
+COMPILED_MIN_EVALS = 20_000_000
+COMPILED_WARM_MIN_EVALS = 1
 
 
 def _check_noise(noise) -> NoiseModel:
@@ -195,18 +213,38 @@ def information_sums(sensors, emitter, noise, *, samples=1, variance_term=True, 
     nothing is validated, and a sensor on the emitter gives non-finite sums silently (the
     criteria then report ``inf``).
     """
+    return evaluate(
+        sensors,
+        emitter,
+        noise,
+        samples=samples,
+        variance_term=variance_term,
+        output="sums",
+        check=check,
+    )
+
+
+def _numpy_pass(s, t, noise, samples, variance_term, output, check):
+    """The reference numpy kernel over the whole batch in one pass (validated ``s``, ``t``)."""
     if check:
-        _check_noise(noise)
-        samples = positive_int("samples", samples)
-        dx, dy = _offsets_rows(*_validated(sensors, emitter))
-        C, X, Y, _ = _sums(dx, dy, noise, variance_term, check=True)
+        s, t = as_float_array("sensors", s), as_float_array("emitter", t)
+        C, X, Y, _ = _sums(*_offsets_rows(s, t), noise, variance_term, check=True)
     else:
-        s, t = np.asarray(sensors, dtype=np.float64), np.asarray(emitter, dtype=np.float64)
         with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
             C, X, Y, _ = _sums(*_offsets_rows(s, t), noise, variance_term)
     if samples != 1:
         C, X, Y = samples * C, samples * X, samples * Y
-    return C, X, Y
+    return _from_sums(C, X, Y, output)
+
+
+def _from_sums(C, X, Y, output):
+    """What ``output`` asks for from the sums (see :func:`evaluate`)."""
+    if output == "sums":
+        return C, X, Y
+    if output == "det_fim":
+        return np.maximum(0.25 * (C * C - X * X - Y * Y), 0.0)
+    with np.errstate(invalid="ignore", over="ignore"):
+        return criterion_from_sums(C, X, Y, output)
 
 
 def fim_from_sums(C, X, Y) -> np.ndarray:
@@ -340,19 +378,13 @@ def crlb(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarra
     return crlb_of(fim(sensors, emitter, noise, samples=samples, variance_term=variance_term))
 
 
-def _criterion(sensors, emitter, noise, samples, variance_term, criterion):
-    return criterion_from_sums(
-        *information_sums(sensors, emitter, noise, samples=samples, variance_term=variance_term),
-        criterion,
-    )
-
-
 def trace_crlb(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarray:
     r""":math:`\operatorname{tr} J^{-1} = 4C/(C^2 - X^2 - Y^2)` (paper eq. 15), shape ``(...)``.
 
     ``inf`` where J is singular (collinear geometry, one receiver without the variance term).
+    Large batches run chunked or compiled (:func:`kernel_for`), with the same bits.
     """
-    return _criterion(sensors, emitter, noise, samples, variance_term, "trace")
+    return evaluate(sensors, emitter, noise, samples=samples, variance_term=variance_term)
 
 
 def det_fim(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarray:
@@ -360,15 +392,16 @@ def det_fim(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.nda
 
     Round-off below zero (singular geometry) is returned as 0.
     """
-    C, X, Y = information_sums(
-        sensors, emitter, noise, samples=samples, variance_term=variance_term
+    return evaluate(
+        sensors, emitter, noise, samples=samples, variance_term=variance_term, output="det_fim"
     )
-    return np.maximum(0.25 * (C * C - X * X - Y * Y), 0.0)
 
 
 def max_eig_crlb(sensors, emitter, noise, *, samples=1, variance_term=True) -> np.ndarray:
     r"""Largest CRLB eigenvalue :math:`2 / (C - \sqrt{X^2+Y^2})` (E-optimality), shape ``(...)``."""
-    return _criterion(sensors, emitter, noise, samples, variance_term, "max_eig")
+    return evaluate(
+        sensors, emitter, noise, samples=samples, variance_term=variance_term, output="max_eig"
+    )
 
 
 def accumulate(fims, *, prior=None, axis: int = -3) -> np.ndarray:
@@ -417,56 +450,29 @@ def trace_crlb_chunked(
     criterion="trace",
     check=True,
 ):
-    """:func:`trace_crlb` (or another ``criterion``) in cache-sized chunks over the batch.
+    """Deprecated: :func:`trace_crlb` (and :func:`max_eig_crlb`) chunk large batches themselves.
 
-    Same result as :func:`trace_crlb`; used for very large batches (benchmarks, maps). The
-    inputs are validated once (``check=True``), then each chunk of ``chunk`` configurations
-    runs the unvalidated kernel, whose temporaries stay in cache.
-
-    Parameters
-    ----------
-    sensors : array_like, shape (..., M, 2)
-    emitter : array_like, shape (..., 2)
-    chunk : int
-        Configurations per chunk.
-    criterion : {"trace", "det", "max_eig"}
-
-    Returns
-    -------
-    ndarray, shape (...)
+    Kept as an alias of :func:`evaluate` with ``kernel="chunked"`` (same results, bit for bit);
+    emits a ``DeprecationWarning``.
     """
-    _check_noise(noise)
+    warnings.warn(
+        "fisher.trace_crlb_chunked is deprecated: trace_crlb/max_eig_crlb pick the fast kernel "
+        "themselves (fisher.evaluate(..., kernel='chunked') forces this one)",
+        DeprecationWarning,
+        stacklevel=2,
+    )
     _check_criterion(criterion)
-    n_samples = positive_int("samples", samples)
-    chunk = positive_int("chunk", chunk)
-    if check:  # shapes now, NaN/inf chunk by chunk (while the chunk is in cache)
-        s, t = _validated(sensors, emitter, check_finite=False)
-    else:
-        s, t = np.asarray(sensors, dtype=np.float64), np.asarray(emitter, dtype=np.float64)
-    batch = np.broadcast_shapes(s.shape[:-2], t.shape[:-1])
-    m = s.shape[-2]
-    s = np.broadcast_to(s, (*batch, m, 2)).reshape(-1, m, 2)
-    t = np.broadcast_to(t, (*batch, 2)).reshape(-1, 2)
-    out = np.empty(s.shape[0])
-    # receiver-major offset buffers, reused by every chunk (they stay warm in cache)
-    buf_x, buf_y = np.empty((m, min(chunk, s.shape[0]))), np.empty((m, min(chunk, s.shape[0])))
-    for i in range(0, s.shape[0], chunk):
-        sl = slice(i, i + chunk)
-        n = s[sl].shape[0]
-        dx, dy = buf_x[:, :n], buf_y[:, :n]
-        np.subtract(t[sl, 0], s[sl, :, 0].T, out=dx)
-        np.subtract(t[sl, 1], s[sl, :, 1].T, out=dy)
-        with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-            C, X, Y, r2 = _sums(dx, dy, noise, variance_term)
-            if n_samples != 1:
-                C, X, Y = n_samples * C, n_samples * X, n_samples * Y
-            res = criterion_from_sums(C, X, Y, criterion)
-        # a zero range or NaN/inf input always makes the criterion non-finite, so the inputs
-        # are inspected only for chunks with an infinite (singular or invalid) entry
-        if check and not np.isfinite(res).all():
-            if not r2.all():
-                _raise_on_emitter(r2, rows=True, offset=i, batch=batch)
-            as_float_array("sensors", s[sl])
-            as_float_array("emitter", t[sl])
-        out[sl] = res
-    return out.reshape(batch)
+    return evaluate(
+        sensors,
+        emitter,
+        noise,
+        samples=samples,
+        variance_term=variance_term,
+        output=criterion,
+        check=check,
+        kernel="chunked",
+        chunk=chunk,
+    )
+
+
+from ._fisher_batch import evaluate, kernel_for  # noqa: E402, F401  (uses the kernels above)

@@ -87,7 +87,7 @@ def crlb_map_data(
     for p in s:
         on_sensor |= (grid[..., 0] == p[0]) & (grid[..., 1] == p[1])
     tr = np.full(grid.shape[:2], np.inf)
-    tr[~on_sensor] = fisher.trace_crlb_chunked(
+    tr[~on_sensor] = fisher.trace_crlb(
         s, grid[~on_sensor], noise, samples=samples, variance_term=variance_term
     )
     return CrlbMap(

@@ -36,6 +36,7 @@ KEYS = {
     "compiled_equals_chunked",
     "compiled_target_receiver_evals_per_s",
     "compiled_meets_target",
+    "threads",
 }
 
 
@@ -87,6 +88,7 @@ def test_bench_cli_unknown_name_exits_2(capsys):
     assert len(err.strip().splitlines()) == 1 and "NAME" in err
 
 
+@pytest.mark.slow
 def test_fisher_scaling_table_and_startup_cost():
     rows = bench.fisher_scaling(receivers=3, batches=(1, 100), budget_s=0.001)
     assert [r["configs"] for r in rows] == [1, 100]

@@ -11,6 +11,7 @@ import importlib.util
 import sys
 import traceback
 
+from .._threads import limit_blas_threads
 from ..errors import InputError
 from ._common import Parser
 
@@ -51,6 +52,7 @@ def main(argv=None) -> int:
     if getattr(args, "func", None) is None:
         parser.print_help(sys.stderr)
         return 2
+    limit_blas_threads()  # one BLAS thread unless the user chose (aoaswarm._threads)
     try:
         return int(args.func(args) or 0)
     except InputError as exc:

@@ -69,7 +69,12 @@ def run_benchmarks(names, *, quick: bool = False, options: dict | None = None) -
     """Run the named benchmarks (``"all"`` expands to every registered one), in order.
 
     ``options`` (e.g. ``{"uavs": "2..8"}``) are passed to the benchmarks that accept them.
+    BLAS runs in one thread unless the environment sets a thread count
+    (:func:`aoaswarm._threads.limit_blas_threads`).
     """
+    from .._threads import limit_blas_threads
+
+    limit_blas_threads()  # as the CLI does: the figures are those of `aoaswarm bench`
     names = list(names)
     if "all" in names:
         names = list(BENCHMARKS)
@@ -300,6 +305,9 @@ def bench_fisher(
         # wall time on a shared machine depends on other jobs: report the load beside it
         "load_avg_1min": os.getloadavg()[0] if hasattr(os, "getloadavg") else None,
     }
+    from .._threads import thread_settings
+
+    out["threads"] = thread_settings()
     if scaling:
         out["scaling"] = fisher_scaling(receivers=receivers, seed=seed)
     if startup:

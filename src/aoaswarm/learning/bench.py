@@ -14,6 +14,11 @@ Per M it times, on this machine, in one run:
   (``reference_per_batch``): the same for the numpy reference (``impl="numpy"``), timed in
   the same rounds, interleaved with the kernels (``speedup_single``, ``speedup_batched``:
   reference time / kernel time);
+- ``onnxruntime_decision_time_s``: ``decision_time_s`` with onnxruntime evaluating the
+  networks (``DCAGPolicy.forward = "onnxruntime"``; by default small batches use the compiled
+  forward pass of :mod:`aoaswarm.planners.dcag.forward`); ``numpy_forward_time_s``: a bare
+  numpy float32 forward pass of the same networks for the M agents of one run (issue 15's
+  yardstick; ``decision_over_numpy_forward`` = decision / it), timed in the same rounds;
 - ``crto_fast_decision_time_s``: one swarm decision of CRTO's ``fast`` solver (same state);
 - ``labelling_configs_per_s`` (M in ``LABEL_SIZES``): dataset labelling rate of
   :func:`~aoaswarm.learning.dataset.generate_chunk` (CRTO fast, no spot check).
@@ -98,6 +103,28 @@ def _paired_times(fns, repeats: int, rounds: int = 5) -> list[float]:
     return best
 
 
+def _numpy_forward(policy: DCAGPolicy, view: SwarmView):
+    """A bare numpy float32 forward pass of ``policy``'s networks for one view's agents
+    (features made once, outside the timing): the yardstick of issue 15."""
+    from ..planners.dcag.forward import CompiledForward
+
+    cf = CompiledForward(policy._model)
+    ws = [w.astype(np.float32) for w in cf.weights]
+    bs = [b.astype(np.float32)[:, None, :] for b in cf.biases]
+    x = np.ascontiguousarray(
+        np.random.default_rng(0).normal(size=(cf.n_uavs, 1, cf.n_features)), dtype=np.float32
+    )
+    act = (lambda z: np.maximum(z, 0.0)) if cf.relu else np.tanh
+
+    def run():
+        z = x
+        for w, b in zip(ws[:-1], bs[:-1], strict=True):
+            z = act(np.matmul(z, w) + b)
+        return np.matmul(z, ws[-1]) + bs[-1]
+
+    return run
+
+
 def _policy_for(m: int, context, tmp: Path) -> tuple[DCAGPolicy, str]:
     path = bundled_model_path(m)
     if path is not None:
@@ -136,11 +163,19 @@ def bench_dcag(
             planner.reset(batch=1, n_uavs=m, context=context)
             reference = DCAGPlanner(policy, impl="numpy")
             reference.reset(batch=1, n_uavs=m, context=context)
+            # the same planner with onnxruntime evaluating the networks (issue 15)
+            ort_policy = DCAGPolicy(policy._model, source=policy.source)
+            ort_policy.forward = "onnxruntime"
+            ort_planner = DCAGPlanner(ort_policy)
+            ort_planner.reset(batch=1, n_uavs=m, context=context)
             one = _state(1, m, rng)
-            t_one, t_ref = _paired_times(
+            bare = _numpy_forward(policy, one)
+            t_one, t_ref, t_ort, t_bare = _paired_times(
                 [
                     lambda: planner.plan(one, context, rng),  # noqa: B023
                     lambda: reference.plan(one, context, rng),  # noqa: B023
+                    lambda: ort_planner.plan(one, context, rng),  # noqa: B023
+                    bare,
                 ],
                 repeats,
             )
@@ -186,6 +221,9 @@ def bench_dcag(
                 "reference_per_batch": ref_batch,
                 "speedup_single": t_ref / t_one,
                 "speedup_batched": max(per_batch.values()) / max(ref_batch.values()),
+                "onnxruntime_decision_time_s": t_ort,
+                "numpy_forward_time_s": t_bare,
+                "decision_over_numpy_forward": t_one / t_bare,
                 "hidden": list(policy.spec.hidden),
                 "crto_fast_decision_time_s": t_crto,
                 "crto_over_dcag": t_crto / t_one,

@@ -116,6 +116,11 @@ class DCAGPolicy:
         self._dprm_plain = None
         self._dprm_safe = None  # (safety, packed parameters)
         self._local = threading.local()
+        #: network evaluation: "auto" (the compiled forward pass of :mod:`.forward` for small
+        #: batches, onnxruntime for large ones), "compiled" or "onnxruntime"
+        self.forward = "auto"
+        self._model = model
+        self._compiled = None
 
     @classmethod
     def load(cls, path, *, threads: int = 1) -> DCAGPolicy:
@@ -190,10 +195,28 @@ class DCAGPolicy:
             K.encode_paper(lp, le, self._prm, f)
             if safety is not None:
                 K.cis_into(lh.reshape(-1), cs[0].reshape(-1), cs[1].reshape(-1))
-        out = self._session.run([self._out], {self._in: f})[0]
+        out = self._run(f)
         u = np.empty((b, m))
         K.decide(out, lp, lh, le, cs, self._decide_params(safety), u)
         return u
+
+    def _run(self, f) -> np.ndarray:
+        """Raw float32 outputs for float32 features ``f`` by the chosen :attr:`forward`."""
+        if self.forward != "onnxruntime":
+            if self._compiled is None:
+                from .forward import CompiledForward
+
+                try:
+                    self._compiled = CompiledForward(self._model)
+                except ValueError:  # another graph: onnxruntime only
+                    self._compiled = False
+            cf = self._compiled
+            if cf and (
+                self.forward == "compiled"
+                or f.shape[0] * f.shape[1] * cf.macs_per_row <= _forward_max_macs()
+            ):
+                return cf(f)
+        return self._session.run([self._out], {self._in: f})[0]
 
     def warm_up(self, safety=None) -> None:
         """Load the kernels (compiled on the first use in an environment, then cached on
@@ -230,6 +253,12 @@ class DCAGPolicy:
 
 
 _KERNELS = None
+
+
+def _forward_max_macs() -> int:
+    from .forward import COMPILED_MAX_MACS
+
+    return COMPILED_MAX_MACS
 
 
 def _load_kernels():

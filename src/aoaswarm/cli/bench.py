@@ -28,6 +28,11 @@ def register(subparsers) -> None:
         metavar="RANGE",
         help="swarm sizes for the benchmarks that sweep M (crto, dcag), e.g. 2..8 or 2,3,8",
     )
+    p.add_argument(
+        "--plot",
+        metavar="PATH",
+        help="also draw the scaling tables (bench scaling, fisher) as log-log plots (PNG/PDF/SVG)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object")
     p.set_defaults(func=run)
 
@@ -53,6 +58,10 @@ def run(args) -> int:
         sys.stderr.write(f"bench {name}{' (quick)' if args.quick else ''} ...\n")
         options = {"uavs": args.uavs} if args.uavs else None
         results.update(run_benchmarks([name], quick=args.quick, options=options))
+    if args.plot:
+        from ..plots.bench import plot_scaling
+
+        sys.stderr.write(f"bench: wrote {plot_scaling(results, args.plot)}\n")
     if args.json:
         emit_json(results)
         return 0

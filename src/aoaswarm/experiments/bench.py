@@ -28,6 +28,7 @@ BENCHMARKS: dict[str, str] = {
     "sim": "aoaswarm.sim.bench:bench_sim",
     "dcag": "aoaswarm.learning.bench:bench_dcag",
     "scaleout": "aoaswarm.experiments.scaleout_bench:bench_scaleout",
+    "scaling": "aoaswarm.experiments.scaling_bench:bench_scaling",
 }
 
 #: name -> keyword arguments of a small run (``--quick``)
@@ -44,6 +45,7 @@ QUICK: dict[str, dict] = {
     "sim": {"runs": 20, "steps": 20, "trace_memory": False},
     "dcag": {"quick": True},
     "scaleout": {"runs": 32, "steps": 5, "dataset_samples": 128, "dataset_chunk": 32},
+    "scaling": {"quick": True},
 }
 
 #: issue 2 target for :func:`bench_fisher` on one core
@@ -163,7 +165,8 @@ def fisher_scaling(*, receivers: int = 8, batches=SCALING_BATCHES, seed: int = 0
                 for k in ("numpy", "chunked", "compiled")
             },
         }
-        reps = max(1, int(budget_s * 2e7 / (n * receivers)))
+        # calls per timing: ~budget_s each (per-call overhead ~50 us, ~3e7 evaluations / s)
+        reps = max(1, int(budget_s / (50e-6 + n * receivers / 3e7)))
         row = {"configs": int(n), "kernel": fisher.kernel_for(int(n), receivers, noise)}
         for name, fn in fns.items():
             fn()

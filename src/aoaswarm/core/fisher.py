@@ -56,10 +56,10 @@ CHUNK_MIN = DEFAULT_CHUNK
 
 #: receiver evaluations (this batch plus what the numpy kernels have done in this process)
 #: from which the public functions load the compiled kernel: numba's import and the cached
-#: kernel cost ~0.5 s once per process, what the chunked numpy kernel needs for ~2e7
+#: kernel cost ~0.6 s once per process (quiet VM), what the chunked numpy kernel needs for ~3e7
 #: evaluations (BENCHMARKS.md, fisher); once loaded it serves every batch from
 #: :data:`COMPILED_WARM_MIN_EVALS` evaluations (it is faster at every size measured)
-COMPILED_MIN_EVALS = 20_000_000
+COMPILED_MIN_EVALS = 30_000_000
 COMPILED_WARM_MIN_EVALS = 1
 
 

@@ -13,8 +13,11 @@ float64 from the float32 weights and features, agent by agent; the result is rou
 float32 like onnxruntime's. onnxruntime stays the reference (and the faster path for large
 batches: its MLAS GEMMs win from ~1e5 multiply-adds per call, :data:`COMPILED_MAX_MACS`).
 Agreement (``tests/planners/test_dcag_forward.py``, 10^5 random feature rows per bundled
-model): max |compiled - onnxruntime| <= 1e-6 (the float32 rounding of onnxruntime's own
-sums and tanh); decisions equal in a 100-run closed loop.
+model): within 1e-6 x max(1, |y|) of a float64 numpy forward (the final float32 rounding);
+onnxruntime, float32 throughout, is itself up to 9.2e-6 off that reference for the 64x64
+nets (outputs up to 26), so compiled and onnxruntime differ by up to 9.5e-6 (4.5e-6
+relative; 1.0-1.7e-6 for the paper-mode nets); class decisions equal wherever the top two
+logits are not within 1e-4; flown paths identical in a 100-run x 200-step closed loop.
 
 ``tanh`` uses :math:`\tanh|x| = (1 - e)/(1 + e)`, :math:`e = e^{-2|x|}`, with the
 polynomial ``exp_neg`` of :mod:`._kernels` (2 ulp; absolute error of tanh < 1e-15).

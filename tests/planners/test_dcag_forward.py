@@ -84,6 +84,11 @@ def _identity_model() -> bytes:
     return helper.make_model(g).SerializeToString()
 
 
+def test_default_is_onnxruntime_so_decisions_do_not_depend_on_the_batch():
+    assert forward.DEFAULT_FORWARD == "onnxruntime"
+    assert DCAGPolicy.load(MODELS[0]).forward == "onnxruntime"
+
+
 @pytest.mark.parametrize("m", [2, 3])
 def test_policy_auto_uses_compiled_for_small_batches_with_the_same_decisions(m):
     from aoaswarm.learning.bench import _state
@@ -91,6 +96,7 @@ def test_policy_auto_uses_compiled_for_small_batches_with_the_same_decisions(m):
     planner = DCAGPlanner()
     planner.reset(batch=1, n_uavs=m, context=_context())
     pol = planner.policy
+    pol.forward = "auto"
     ort = DCAGPolicy(pol._model)
     ort.forward = "onnxruntime"
     rng = np.random.default_rng(m)
@@ -112,9 +118,9 @@ def test_closed_loop_100_runs_same_decisions_compiled_or_onnxruntime(monkeypatch
     # paper-2uav, 100 runs x 200 steps: every step's swarm decision through the compiled
     # forward pass, then through onnxruntime; the flown paths must be identical
     scenario = preset("paper-2uav").with_updates(runs=100, steps=200)
-    monkeypatch.setattr(forward, "COMPILED_MAX_MACS", 10**12)
+    monkeypatch.setattr(forward, "DEFAULT_FORWARD", "compiled")
     compiled = run_simulation(scenario, planner=DCAGPlanner(), seed=0)
-    monkeypatch.setattr(forward, "COMPILED_MAX_MACS", 0)
+    monkeypatch.setattr(forward, "DEFAULT_FORWARD", "onnxruntime")
     ort = run_simulation(scenario, planner=DCAGPlanner(), seed=0)
     np.testing.assert_array_equal(compiled.headings, ort.headings)
     np.testing.assert_array_equal(compiled.positions, ort.positions)

@@ -14,11 +14,11 @@ Per M it times, on this machine, in one run:
   (``reference_per_batch``): the same for the numpy reference (``impl="numpy"``), timed in
   the same rounds, interleaved with the kernels (``speedup_single``, ``speedup_batched``:
   reference time / kernel time);
-- ``onnxruntime_decision_time_s``: ``decision_time_s`` with onnxruntime evaluating the
-  networks (``DCAGPolicy.forward = "onnxruntime"``; by default small batches use the compiled
-  forward pass of :mod:`aoaswarm.planners.dcag.forward`); ``numpy_forward_time_s``: a bare
-  numpy float32 forward pass of the same networks for the M agents of one run (issue 15's
-  yardstick; ``decision_over_numpy_forward`` = decision / it), timed in the same rounds;
+- ``compiled_forward_decision_time_s``: ``decision_time_s`` with the compiled forward pass
+  of :mod:`aoaswarm.planners.dcag.forward` evaluating the networks instead of onnxruntime
+  (``DCAGPolicy.forward = "compiled"``); ``numpy_forward_time_s``: a bare numpy float32
+  forward pass of the same networks for the M agents of one run (issue 15's yardstick;
+  ``compiled_decision_over_numpy_forward`` = the one / the other), timed in the same rounds;
 - ``crto_fast_decision_time_s``: one swarm decision of CRTO's ``fast`` solver (same state);
 - ``labelling_configs_per_s`` (M in ``LABEL_SIZES``): dataset labelling rate of
   :func:`~aoaswarm.learning.dataset.generate_chunk` (CRTO fast, no spot check).
@@ -163,18 +163,18 @@ def bench_dcag(
             planner.reset(batch=1, n_uavs=m, context=context)
             reference = DCAGPlanner(policy, impl="numpy")
             reference.reset(batch=1, n_uavs=m, context=context)
-            # the same planner with onnxruntime evaluating the networks (issue 15)
-            ort_policy = DCAGPolicy(policy._model, source=policy.source)
-            ort_policy.forward = "onnxruntime"
-            ort_planner = DCAGPlanner(ort_policy)
-            ort_planner.reset(batch=1, n_uavs=m, context=context)
+            # the same planner with the compiled forward pass of the networks (issue 15)
+            cf_policy = DCAGPolicy(policy._model, source=policy.source)
+            cf_policy.forward = "compiled"
+            cf_planner = DCAGPlanner(cf_policy)
+            cf_planner.reset(batch=1, n_uavs=m, context=context)
             one = _state(1, m, rng)
             bare = _numpy_forward(policy, one)
-            t_one, t_ref, t_ort, t_bare = _paired_times(
+            t_one, t_ref, t_cf, t_bare = _paired_times(
                 [
                     lambda: planner.plan(one, context, rng),  # noqa: B023
                     lambda: reference.plan(one, context, rng),  # noqa: B023
-                    lambda: ort_planner.plan(one, context, rng),  # noqa: B023
+                    lambda: cf_planner.plan(one, context, rng),  # noqa: B023
                     bare,
                 ],
                 repeats,
@@ -221,9 +221,9 @@ def bench_dcag(
                 "reference_per_batch": ref_batch,
                 "speedup_single": t_ref / t_one,
                 "speedup_batched": max(per_batch.values()) / max(ref_batch.values()),
-                "onnxruntime_decision_time_s": t_ort,
+                "compiled_forward_decision_time_s": t_cf,
                 "numpy_forward_time_s": t_bare,
-                "decision_over_numpy_forward": t_one / t_bare,
+                "compiled_decision_over_numpy_forward": t_cf / t_bare,
                 "hidden": list(policy.spec.hidden),
                 "crto_fast_decision_time_s": t_crto,
                 "crto_over_dcag": t_crto / t_one,

@@ -11,7 +11,8 @@ The exported graph (:mod:`aoaswarm.learning.export`) is one small MLP per agent,
 other graph, so the caller keeps onnxruntime for it) and evaluates the same function in
 float64 from the float32 weights and features, agent by agent; the result is rounded to
 float32 like onnxruntime's. onnxruntime stays the reference (and the faster path for large
-batches: its MLAS GEMMs win from ~1e5 multiply-adds per call, :data:`COMPILED_MAX_MACS`).
+batches: its MLAS GEMMs win from ~1e5 multiply-adds per call, :data:`COMPILED_MAX_MACS`),
+and the default of :class:`~aoaswarm.planners.dcag.policy.DCAGPolicy` (:data:`DEFAULT_FORWARD`).
 Agreement (``tests/planners/test_dcag_forward.py``, 10^5 random feature rows per bundled
 model): within 1e-6 x max(1, |y|) of a float64 numpy forward (the final float32 rounding);
 onnxruntime, float32 throughout, is itself up to 9.2e-6 off that reference for the 64x64
@@ -32,6 +33,13 @@ import numba
 import numpy as np
 
 from ._kernels import exp_neg
+
+#: what :class:`~aoaswarm.planners.dcag.policy.DCAGPolicy` uses by default: onnxruntime, so
+#: that a run's decisions do not depend on how many runs share its batch (onnxruntime's
+#: batched graph gives the same bits at any batch size; the compiled pass differs from it by
+#: ~1e-6 relative, which can flip a near-tie). ``"compiled"`` is opt-in
+#: (``policy.forward = "compiled"``), as is ``"auto"``.
+DEFAULT_FORWARD = "onnxruntime"
 
 #: multiply-adds per call (rows x per-row MACs) up to which
 #: :class:`~aoaswarm.planners.dcag.policy.DCAGPolicy` uses the compiled forward pass when its

@@ -116,9 +116,11 @@ class DCAGPolicy:
         self._dprm_plain = None
         self._dprm_safe = None  # (safety, packed parameters)
         self._local = threading.local()
-        #: network evaluation: "auto" (the compiled forward pass of :mod:`.forward` for small
-        #: batches, onnxruntime for large ones), "compiled" or "onnxruntime"
-        self.forward = "auto"
+        #: network evaluation: "onnxruntime", "compiled" (the forward pass of :mod:`.forward`)
+        #: or "auto" (compiled for small batches, onnxruntime for large ones: faster, but a
+        #: run's outputs then depend on the batch size in the last float32 bits); default
+        #: :data:`.forward.DEFAULT_FORWARD`
+        self.forward = _default_forward()
         self._model = model
         self._compiled = None
 
@@ -259,6 +261,12 @@ def _forward_max_macs() -> int:
     from .forward import COMPILED_MAX_MACS
 
     return COMPILED_MAX_MACS
+
+
+def _default_forward() -> str:
+    from .forward import DEFAULT_FORWARD
+
+    return DEFAULT_FORWARD
 
 
 def _load_kernels():

@@ -15,6 +15,7 @@ import sys
 
 import numpy as np
 
+from ..errors import InputError
 from . import fisher as _f
 from ._validate import as_float_array, positive_int
 from .noise import ConstantNoise, RangeDependentNoise
@@ -113,9 +114,9 @@ def evaluate(
     """
     _f._check_noise(noise)
     if output not in OUTPUTS:
-        raise ValueError(f"`output` must be one of {OUTPUTS}, got {output!r}")
+        raise InputError(f"`output` must be one of {OUTPUTS}, got {output!r}")
     if kernel not in KERNELS:
-        raise ValueError(f"`kernel` must be one of {KERNELS}, got {kernel!r}")
+        raise InputError(f"`kernel` must be one of {KERNELS}, got {kernel!r}")
     chunk = _f.DEFAULT_CHUNK if chunk is None else positive_int("chunk", chunk)
     if check:
         samples = positive_int("samples", samples)

@@ -23,16 +23,18 @@ def scaling_panels(results: dict) -> list[str]:
 def plot_scaling(results: dict, path) -> Path:
     """Draw the scaling panels of ``results`` into ``path`` (PNG/PDF/SVG by suffix).
 
-    Raises ``ValueError`` when ``results`` holds no scaling table.
+    Raises :class:`~aoaswarm.errors.InputError` when ``results`` holds no scaling table.
     """
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ..errors import InputError
+
     panels = scaling_panels(results)
     if not panels:
-        raise ValueError(
+        raise InputError(
             "--plot: these benchmarks give no scaling table (run `bench scaling` or `bench fisher`)"
         )
     sc = results.get("scaling") or {}

@@ -165,7 +165,9 @@ class CompiledForward:
         """Outputs ``(B, M, O)`` float32 of float32 features ``(B, M, F)`` (validated)."""
         x = np.ascontiguousarray(features, dtype=np.float32)
         if x.ndim != 3 or x.shape[1:] != (self.n_uavs, self.n_features):
-            raise ValueError(
+            from ...errors import InputError
+
+            raise InputError(
                 f"`features` must have shape (B, {self.n_uavs}, {self.n_features}), got {x.shape}"
             )
         if out is None:

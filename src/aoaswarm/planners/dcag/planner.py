@@ -9,7 +9,13 @@ view only (the networks are block-diagonal, the features and the safety filter a
 no agent reads another agent's private state. When the view carries no local fields (a
 simulator without a comms model), every agent is given the full, shared view.
 
-**Safety filter** (per agent, local): :mod:`.filter`.
+**Safety filter** (per agent, local): :mod:`.filter`. With ``safety`` (default) each
+agent's heading then keeps a safe fallback (:func:`~.filter.fallback_filter`, numpy, after
+either implementation of the one-step filter): its own fallback against its own estimate
+widened by the covariance margin and the wind forecast, and against every other UAV as it
+knows it (last position and heading, on the continuation of the turn it last saw, widened by
+the turn capability). Decisions where some agent has no safe candidate are flagged in
+:attr:`DCAGPlanner.last_unsafe`.
 
 **Implementations.** :func:`~.filter.safety_filter` (numpy) is the reference; by default
 (``impl="numba"``) the planner runs the features, the decoding and this filter as compiled
@@ -24,9 +30,10 @@ from pathlib import Path
 import numpy as np
 
 from ...core._validate import positive_int
+from .. import safety as _safety
 from ..base import Planner, PlanningContext, SwarmView, parse_flag
 from .features import check_view, full_view
-from .filter import _cis, safety_filter, safety_params
+from .filter import _cis, fallback_filter, safety_filter, safety_params
 from .policy import BUNDLED, DCAGPolicy, bundled_policy, check_impl
 
 
@@ -40,7 +47,8 @@ class DCAGPlanner(Planner):
         the swarm size at :meth:`reset`, ``"paper"`` the bundled paper-mode model (bundled:
         M = 2 and 3; other sizes need a path).
     safety : bool
-        Apply :func:`safety_filter` (default true).
+        Apply :func:`safety_filter` and then :func:`~.filter.fallback_filter` (default
+        true); false: the network's headings unfiltered (the negative control).
     threads : int
         onnxruntime threads.
     check : bool
@@ -86,6 +94,11 @@ class DCAGPlanner(Planner):
         self.impl = check_impl(str(impl).strip().lower())
         self._checked: tuple | None = None
         self._sprm = None
+        self._wind = _safety.WindPredictor()
+        self._prev_lh: np.ndarray | None = None
+        self._dirs: np.ndarray | None = None
+        #: (B,) bool of the last decision: some agent had no candidate with a safe fallback
+        self.last_unsafe: np.ndarray | None = None
 
     def __repr__(self) -> str:
         src = self._policy.source if self._policy is not None else f"bundled {self._kind}"
@@ -115,6 +128,8 @@ class DCAGPlanner(Planner):
 
     def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:
         self._checked = None
+        self._wind.reset(context, batch, n_uavs)
+        self._prev_lh = self._dirs = self.last_unsafe = None
         policy = self._ensure(n_uavs, context)
         if self.impl == "numba":  # load the kernels here, not in the first (timed) step
             policy.warm_up(self._sprm if self.safety else None)
@@ -124,12 +139,40 @@ class DCAGPlanner(Planner):
         policy = self._ensure(view.n_uavs, context)
         lp, lh, le = check_view(*local_view(view))  # validated once for the whole step
         if self.impl == "numba":
-            return policy.decide_fast(lp, lh, le, self._sprm if self.safety else None)
-        eu = _cis(lh)  # e^{i u_j} in every agent's own view: for the features and the filter
-        u = policy.decide_checked(lp, lh, le, cis_lh=eu, impl="numpy")
-        if self.safety:
-            u = safety_filter(u, lp, lh, le, context, cis_headings=eu)
-        return u
+            u = policy.decide_fast(lp, lh, le, self._sprm if self.safety else None)
+        else:
+            eu = _cis(lh)  # e^{i u_j} in every agent's own view: for the features and the filter
+            u = policy.decide_checked(lp, lh, le, cis_lh=eu, impl="numpy")
+            if self.safety:
+                u = safety_filter(u, lp, lh, le, context, cis_headings=eu)
+        if not self.safety:
+            return u
+        return self._fallback(u, lp, lh, le, view, context)
+
+    def _fallback(self, u, lp, lh, le, view, context):
+        """The fallback filter with the agents' memory of the others' last turns."""
+        c = context.constraints
+        B, M = u.shape
+        if self._dirs is None or self._dirs.shape != lh.shape:
+            own = lp.reshape(B, M * M, 2)
+            est = np.broadcast_to(le[:, :, None, :2], (B, M, M, 2)).reshape(B, M * M, 2)
+            self._dirs = _safety.fallback_directions(
+                own, lh.reshape(B, M * M, 1), np.zeros(1), est, c.u_max
+            ).reshape(B, M, M)
+        elif self._prev_lh is not None:
+            turn = np.angle(np.exp(1j * (lh - self._prev_lh)))
+            self._dirs = np.where(np.abs(turn) > 1e-9, np.sign(turn), self._dirs)
+        self._prev_lh = np.array(lh, dtype=np.float64)
+        idx = np.arange(M)
+        own_p, own_u = lp[:, idx, idx], lh[:, idx, idx]
+        fc = self._wind(own_p, own_u, view.step, context)
+        if fc is None:  # calm air: the outbound fallback too (see fallback_filter)
+            fc = _safety.WindForecast(np.zeros((B, M, 2)), 0.0, 0.0, 1, np.zeros((B, M)))
+        cov = _safety.covariance_from_info(view.info)
+        out, self.last_unsafe = fallback_filter(
+            u, lp, lh, le, context, cov=cov, forecast=fc, directions=self._dirs
+        )
+        return out
 
 
 def local_view(view: SwarmView):

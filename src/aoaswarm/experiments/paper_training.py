@@ -204,8 +204,14 @@ def _deviation(out, labels) -> tuple[float, float]:
     return paper, dec
 
 
-def train_variant(dataset, variant: Variant, *, generations: int, seed: int) -> dict:
-    """Train both UAVs' paper networks under ``variant``; held-out deviations per UAV."""
+def train_variant(
+    dataset, variant: Variant, *, generations: int, seed: int, log_every: int = 0
+) -> dict:
+    """Train both UAVs' paper networks under ``variant``; held-out deviations per UAV.
+
+    ``log_every``: every so many CMA-ES generations, one JSON line on stderr with the
+    held-out deviations so far (a run stopped early still reports where it was).
+    """
     from ..learning import PolicySpec, targets
     from ..learning.base import MLPWeights, mlp_forward
     from ..sim import preset
@@ -221,7 +227,24 @@ def train_variant(dataset, variant: Variant, *, generations: int, seed: int) -> 
     if variant.adam:
         weights = _adam(spec, weights, ftr, ttr, generations, seed)
     else:
-        weights = _cmaes(spec, weights, ftr, ttr, variant, generations, seed)
+
+        def report(g, w):
+            out = mlp_forward(w, fte)
+            vals = [_deviation(out[:, a], te.labels[:, a])[0] for a in range(2)]
+            line = {"variant": variant.name, "generation": g, "test_paper_deg": vals}
+            print(json.dumps(line), file=sys.stderr, flush=True)
+
+        weights = _cmaes(
+            spec,
+            weights,
+            ftr,
+            ttr,
+            variant,
+            generations,
+            seed,
+            report if log_every else None,
+            log_every,
+        )
     seconds = time.perf_counter() - t0
     rows = {"variant": variant.name, "generations": generations, "seconds": seconds}
     rows["popsize"] = variant.popsize
@@ -239,7 +262,7 @@ def train_variant(dataset, variant: Variant, *, generations: int, seed: int) -> 
     return rows
 
 
-def _cmaes(spec, weights, feats, tgt, variant, generations, seed):
+def _cmaes(spec, weights, feats, tgt, variant, generations, seed, report=None, every=0):
     import cma
 
     from ..learning.base import population_forward
@@ -257,13 +280,18 @@ def _cmaes(spec, weights, feats, tgt, variant, generations, seed):
             if variant.popsize:
                 opts["popsize"] = int(variant.popsize)
             es.append(cma.CMAEvolutionStrategy(weights.flat(a), variant.sigma0, opts))
-        for _ in range(generations):
+        for g in range(1, generations + 1):
             for a in range(spec.n_uavs):
                 X = np.asarray(es[a].ask())
                 ws, bs = _unflatten(sizes, X)
                 out = population_forward(ws, bs, f[:, a], spec.activation)
                 d = np.minimum(np.abs(out[..., 0] - t[:, a, 0]), np.abs(out[..., 1] - t[:, a, 1]))
                 es[a].tell(list(X), d.mean(axis=1).tolist())
+            if report is not None and g % every == 0:
+                w = weights
+                for a in range(spec.n_uavs):
+                    w = w.with_flat(a, es[a].mean)
+                report(g, w)
         for a in range(spec.n_uavs):
             weights = weights.with_flat(a, es[a].mean)
     finally:
@@ -306,6 +334,7 @@ def main(argv=None) -> int:
     p.add_argument("--cache", default=None, help="folder for the labelled data sets")
     p.add_argument("--fitness-rows", type=int, default=4096, help="CMA-ES fitness rows")
     p.add_argument("--no-diagnostics", action="store_true", help="skip the label statistics")
+    p.add_argument("--log-every", type=int, default=0, help="held-out deviations every G gens")
     a = p.parse_args(argv)
     log = lambda s: print(f"[paper_training] {s}", file=sys.stderr, flush=True)  # noqa: E731
     t0 = time.perf_counter()
@@ -353,7 +382,8 @@ def main(argv=None) -> int:
         g = a.adam_epochs if v.adam else a.generations
         if v.popsize:  # same number of network evaluations as the default population
             g = max(1, round(g * _default_popsize(ds) / v.popsize))
-        r = train_variant(ds, v, generations=g, seed=a.seed)
+        every = max(1, round(a.log_every * g / max(a.generations, 1))) if a.log_every else 0
+        r = train_variant(ds, v, generations=g, seed=a.seed, log_every=every)
         log(json.dumps(r))
         rows.append(r)
     report["rows"] = rows

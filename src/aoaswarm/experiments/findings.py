@@ -181,10 +181,17 @@ def _training_finding(manifest: dict) -> Finding:
                 f"{fmt(100 * amb.get('share_within_0.01', float('nan')))} %)"
             )
         for r in study.get("rows", []):
+            unit = "epochs" if "Adam" in r["variant"] else "generations"
+            stop = " (stopped at the session's time limit)" if r.get("stopped_early") else ""
+            hist = {h[0]: h[1:] for h in r.get("history", [])}
+            at100 = (
+                f"; {', '.join(fmt(v) for v in hist[100])} deg at 100 (paper: about 5)"
+                if 100 in hist
+                else ""
+            )
             nums.append(
                 f"{r['variant']}: held-out {', '.join(fmt(v) for v in r['test_paper_deg'])} "
-                f"deg (paper's loss) after {r['generations']} "
-                f"{'epochs' if 'Adam' in r['variant'] else 'generations'}"
+                f"deg (paper's loss) after {r['generations']} {unit}{stop}{at100}"
             )
         src = f"python -m aoaswarm.experiments.paper_training {study.get('command', '')}".strip()
     else:

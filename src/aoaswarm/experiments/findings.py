@@ -201,8 +201,11 @@ def _training_finding(manifest: dict) -> Finding:
         "The paper's 4 x 12 network does not reach < 1 deg with evolutionary training",
         "Trained as the paper describes (inputs r, phi in both ranges, 4 x 12 hidden units, "
         "the smaller of the two deviations as loss, CMA-ES), the network stays far above the "
-        "paper's < 1 deg. The study below measures label quantization, near-ties, the "
-        "population size, input scaling and gradient training of the same network.",
+        "paper's < 1 deg. With 73 full-circle candidates the labels carry a 1.25 deg "
+        "quantization floor (the grid is anchored at the current heading, which the inputs "
+        "leave out); finer labels, scaled inputs or a 4x population do not help at equal "
+        "budget; Adam on the same network and loss under-fits at 9 deg: the limit is the "
+        "network with these inputs and this loss, not the evolutionary optimizer.",
         nums,
         [
             "tests/experiments/test_paper_training.py::test_quantization_floor_is_a_quarter_step",

@@ -88,6 +88,10 @@ def _pairs(items, *, option: str) -> dict:
     return out
 
 
+#: ranges of --runs, --steps, --seed (the scenario's own limits)
+_LIMITS = {"runs": (1, 10_000_000), "steps": (1, 1_000_000), "seed": (0, 2**63 - 1)}
+
+
 def load(args):
     """The scenario selected by the arguments, with the overrides applied."""
     from ..sim import load_scenario, preset
@@ -96,11 +100,11 @@ def load(args):
         raise UsageError("give a SCENARIO.toml file or --preset, not both")
     sc = load_scenario(args.scenario) if args.scenario else preset(args.preset or DEFAULT_PRESET)
     updates = {k: _value(v) for k, v in _pairs(args.set, option="--set").items()}
-    for name in ("runs", "steps", "seed"):
+    for name, (lo, hi) in _LIMITS.items():
         val = getattr(args, name)
         if val is not None:
-            if val < (0 if name == "seed" else 1):
-                raise UsageError(f"--{name}: must be {'>= 0' if name == 'seed' else '>= 1'}")
+            if not lo <= val <= hi:
+                raise UsageError(f"--{name}: must be in {lo}..{hi:g}, got {val}")
             updates[name] = val
     return sc.with_updates(updates) if updates else sc
 

@@ -276,7 +276,7 @@ def generality(run) -> list[Record]:
     notes.append(
         "Envelope (DESIGN section 13): the quantities the CRTO labels depend on. "
         "Source of each row's envelope: "
-        + ", ".join(sorted({r.get("envelope_source", "-") for r in rows}))
+        + ", ".join(sorted({r["envelope_source"] for r in rows if "envelope_source" in r}))
         + "."
     )
     return [

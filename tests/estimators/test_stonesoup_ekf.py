@@ -13,7 +13,9 @@ a relative error ``eps_H``. Perturbing ``H`` by ``eps_H |H|`` changes the gain
 ``K = P H^T / (H P H^T + R)`` relatively by at most ``3 cond(P) eps_H`` and the covariance
 decrement ``K S K^T`` by twice that, so one update must agree to ``10 cond(P) eps_H``
 relative to the increments (a factor ~2 margin). The tests check the premise (Stone Soup's
-Jacobian is within the bound of ours) and then the updates.
+Jacobian is within the bound of ours) and then the updates. With our model
+(:class:`aoaswarm.stonesoup.RangeDependentBearing`, analytic Jacobian, range-dependent noise)
+Stone Soup's EKF agrees with ours to rounding.
 """
 
 from datetime import datetime, timedelta
@@ -37,6 +39,8 @@ from stonesoup.types.hypothesis import SingleHypothesis  # noqa: E402
 from stonesoup.types.prediction import GaussianStatePrediction  # noqa: E402
 from stonesoup.types.state import GaussianState  # noqa: E402
 from stonesoup.updater.kalman import ExtendedKalmanUpdater  # noqa: E402
+
+from aoaswarm.stonesoup import RangeDependentBearing, RangeDependentEKFUpdater  # noqa: E402
 
 NOISE = aw.RangeDependentNoise()
 N = 50
@@ -109,17 +113,17 @@ def test_one_update_matches_stonesoup(x, sensor):
     assert tol < 0.1
 
 
-@pytest.mark.slow
-def test_200_step_cv_track_matches_stonesoup():
-    """Constant-velocity emitter, three circling sensors, 200 steps of 3 sequential updates.
+def run_cv_track(ss_updates, K=200):
+    """Our EKF and a Stone Soup filter on one 200-step track; worst gaps in std devs.
 
-    Stone Soup state order is (x, vx, y, vy), ours (x, y, vx, vy). All coordinates stay
-    positive, so Stone Soup's step is ~1e-4 m and eps_H ~ 1e-7. Per-update discrepancies of
-    ``10 cond(P) eps_H`` relative to the increments are damped by the (stable) filter; we
-    allow their sum over all 600 updates, relative to the posterior standard deviations.
+    Constant-velocity emitter, three circling sensors, 3 sequential bearing updates per step.
+    ``ss_updates(xs, Ps, sensors, z, t)`` does Stone Soup's three updates (state order
+    (x, vx, y, vy)) and returns the posterior. Returns ``(worst_x, worst_p, our_state,
+    truth_K)``: the largest gaps of mean and covariance relative to Stone Soup's posterior
+    standard deviations over all steps, our final state and the final truth.
     """
     rng = np.random.default_rng(11)
-    q, dt, K = 0.05, 1.0, 200
+    q, dt = 0.05, 1.0
     v = np.array([5.0, 3.0])
     truth = np.array([6000.0, 7000.0]) + np.arange(K + 1)[:, None] * dt * v
     ang = np.array([0.3, 2.4, 4.4])
@@ -136,7 +140,7 @@ def test_200_step_cv_track_matches_stonesoup():
     trans = CombinedLinearGaussianTransitionModel([ConstantVelocity(q), ConstantVelocity(q)])
     predictor = ExtendedKalmanPredictor(trans)
     ss = GaussianState(StateVector(x0[perm]), CovarianceMatrix(P0[np.ix_(perm, perm)]), T0)
-    worst_x, worst_p, eps_sum = 0.0, 0.0, 0.0
+    worst_x, worst_p = 0.0, 0.0
     for k in range(1, K + 1):
         S = sensors_at(k)
         z = measure(S, truth[k], NOISE, samples=N, rng=rng).mean
@@ -144,18 +148,80 @@ def test_200_step_cv_track_matches_stonesoup():
         t = T0 + timedelta(seconds=k * dt)
         ss = predictor.predict(ss, timestamp=t)
         xs, Ps = np.asarray(ss.state_vector, float).ravel(), np.asarray(ss.covar, float)
-        for j in range(3):
-            R = float(NOISE.variance(np.hypot(*(xs[[0, 2]] - S[j])))) / N
-            eps_sum += 10 * np.linalg.cond(Ps[np.ix_([0, 2], [0, 2])]) * _eps_h(xs[[0, 2]], S[j])
-            xs, Ps = _ss_update(xs, Ps, S[j], z[j], R, ndim=4, mapping=(0, 2), t=t)
+        xs, Ps = ss_updates(xs, Ps, S, z, t)
         ss = GaussianState(StateVector(xs), CovarianceMatrix(Ps), t)
         ours_x, ours_P = st.x[0][perm], st.P[0][np.ix_(perm, perm)]
         sd = np.sqrt(np.diag(Ps))
         worst_x = max(worst_x, float(np.max(np.abs(ours_x - xs) / sd)))
         worst_p = max(worst_p, float(np.max(np.abs(ours_P - Ps) / np.outer(sd, sd))))
+    return worst_x, worst_p, st, np.r_[truth[K], v]
+
+
+@pytest.mark.slow
+def test_200_step_cv_track_matches_stonesoup():
+    """Stone Soup's own bearing model (finite-difference Jacobian) on the 200-step track.
+
+    All coordinates stay positive, so Stone Soup's step is ~1e-4 m and eps_H ~ 1e-7.
+    Per-update discrepancies of ``10 cond(P) eps_H`` relative to the increments are damped by
+    the (stable) filter; we allow their sum over all 600 updates, relative to the posterior
+    standard deviations.
+    """
+    eps_sum = 0.0
+
+    def updates(xs, Ps, S, z, t):
+        nonlocal eps_sum
+        for j in range(3):
+            R = float(NOISE.variance(np.hypot(*(xs[[0, 2]] - S[j])))) / N
+            eps_sum += 10 * np.linalg.cond(Ps[np.ix_([0, 2], [0, 2])]) * _eps_h(xs[[0, 2]], S[j])
+            xs, Ps = _ss_update(xs, Ps, S[j], z[j], R, ndim=4, mapping=(0, 2), t=t)
+        return xs, Ps
+
+    worst_x, worst_p, st, truth = run_cv_track(updates)
     assert eps_sum < 1e-2  # the bound is meaningful (well below one standard deviation)
     assert worst_x <= eps_sum
     assert worst_p <= 2 * eps_sum
     # the filter tracked: final error a few standard deviations at most
-    err = st.x[0] - np.r_[truth[K], v]
+    err = st.x[0] - truth
     assert np.all(np.abs(err) < 5 * np.sqrt(np.diag(st.P[0])))
+
+
+def _rd_update(updater, x, P, sensor, z, t, ndim, mapping, **kw):
+    pred = GaussianState(StateVector(x), CovarianceMatrix(P), timestamp=t)
+    model = RangeDependentBearing(
+        ndim_state=ndim,
+        mapping=mapping,
+        translation_offset=StateVector(sensor),
+        noise=NOISE,
+        samples=N,
+    )
+    det = Detection(StateVector([Bearing(z)]), measurement_model=model, timestamp=t)
+    post = updater.update(SingleHypothesis(pred, det), **kw)
+    return np.asarray(post.state_vector, float).ravel(), np.asarray(post.covar, float)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("which", ["RangeDependentEKFUpdater", "ExtendedKalmanUpdater"])
+def test_200_step_track_stonesoup_ekf_equals_ours(which):
+    """Stone Soup's EKF with our model against ours on the 200-step track of
+    run_cv_track (CV emitter, three circling sensors).
+
+    With the analytic Jacobian both filters do the same arithmetic up to the covariance
+    form (ours: Joseph; Stone Soup: P - K S K^T), so they agree to rounding: 1e-9 of the
+    posterior standard deviations (Stone Soup's own finite-difference model: within its
+    bound of ~1e-3 there).
+    """
+    if which == "RangeDependentEKFUpdater":
+        updater, told = RangeDependentEKFUpdater(measurement_model=None), False
+    else:  # Stone Soup's own updater, told the state of the noise
+        updater, told = ExtendedKalmanUpdater(measurement_model=None), True
+
+    def updates(xs, Ps, S, z, t):
+        for j in range(3):
+            pred = GaussianState(StateVector(xs), CovarianceMatrix(Ps), timestamp=t)
+            kw = {"noise_state": pred} if told else {}
+            xs, Ps = _rd_update(updater, xs, Ps, S[j], z[j], t, 4, (0, 2), **kw)
+        return xs, Ps
+
+    worst_x, worst_p, st, truth = run_cv_track(updates)
+    assert worst_x < 1e-9 and worst_p < 1e-9, (worst_x, worst_p)
+    assert np.all(np.abs(st.x[0] - truth) < 5 * np.sqrt(np.diag(st.P[0])))

@@ -8,7 +8,9 @@ res.safety.summary()   # constraints on the true paths (DESIGN section 12)
 """
 
 from .engine import (
+    LoopStep,
     SimulationInterrupted,
+    loop_steps,
     resolve_planner,
     run_simulation,
     simulate_chunk,
@@ -23,6 +25,7 @@ from .streams import run_seed
 
 __all__ = [
     "PRESETS",
+    "LoopStep",
     "MotionState",
     "SafetyMetrics",
     "Scenario",
@@ -32,6 +35,7 @@ __all__ = [
     "evaluate_safety",
     "load_results",
     "load_scenario",
+    "loop_steps",
     "merge_results",
     "motion_step",
     "preset",

@@ -35,6 +35,10 @@ chunk it runs in (:func:`simulate_runs` takes explicit run indices, :func:`merge
 joins the parts). A planner that draws from its ``rng`` must set ``per_run_rng = True``; it is
 then called per run with the run's own second stream ``spawn_key=(b, 0)``.
 
+**Stepping.** The loop is a generator (``_Loop.steps``) yielding a :class:`LoopStep` at
+every time and receiving the next headings; :func:`simulate_runs` drives it with the planner,
+:func:`loop_steps` hands it to the caller (``aoaswarm.env``), so both run the same code.
+
 **Start.** At ``t = 0`` the swarm makes one synchronized exchange: every estimator starts from
 all the first bearings and every UAV knows the start configuration (ours).
 """
@@ -44,7 +48,7 @@ from __future__ import annotations
 import signal
 import sys
 import time
-from collections.abc import Sequence
+from collections.abc import Generator, Sequence
 from typing import NamedTuple
 
 import numpy as np
@@ -159,6 +163,48 @@ def simulate_chunk(spec: dict) -> SimulationResult:
     )
 
 
+class LoopStep(NamedTuple):
+    """One time ``t`` of the loop as :func:`loop_steps` yields it (after measure/estimate)."""
+
+    t: int
+    view: SwarmView  # what a planner gets for the decision at t
+    state: MotionState  # the truth at t (positions, headings, emitter): never for planners
+    estimates: np.ndarray  # (B, M, dim) each UAV's emitter estimate (the shared one if central)
+    covariances: np.ndarray  # (B, M, 2, 2) its position covariance (the fusion node's if central)
+    crlb_trace: np.ndarray  # (B,) tr J_acc(t)^-1 along the true paths (TruthBound)
+    information: np.ndarray  # (B, n, n) that J_acc(t), n = 2 (static) or 4 (cv emitter)
+
+
+class _External(Planner):
+    """Stand-in planner of :func:`loop_steps`: the headings come from the caller."""
+
+    name = "external"
+
+    def plan(self, view, context, rng):  # pragma: no cover - never called
+        raise RuntimeError("loop_steps: headings are sent into the generator")
+
+
+def loop_steps(
+    scenario: Scenario, runs: Sequence[int] | np.ndarray, *, seed: int | None = None
+) -> Generator[LoopStep, np.ndarray | None, SimulationResult]:
+    """The closed loop of :func:`simulate_runs`, stepped by the caller (e.g. an RL environment).
+
+    Yields a :class:`LoopStep` at every ``t = 0..K``; send the next headings ``(B, M)`` for
+    ``t < K`` (clipped to the turn limit and applied at once, as for a distributed planner);
+    the generator returns the :class:`SimulationResult` (planner ``"external"``). Same
+    scenario, runs and seed with the headings a planner chose give bit-identical paths and
+    estimates to :func:`simulate_runs` with that planner (decision delays aside: a central
+    planner's delayed commands are not modelled here).
+    """
+    run_idx = np.asarray(runs, dtype=np.int64).reshape(-1)
+    if run_idx.size == 0 or np.any(run_idx < 0):
+        raise ValueError("`runs` must hold at least one non-negative run index")
+    seed = scenario.seed if seed is None else int(seed)
+    if seed != scenario.seed:
+        scenario = scenario.with_updates(seed=seed)
+    return _Loop(scenario, _External(), run_idx, seed).steps(False)
+
+
 class _Shared(NamedTuple):
     """One step's exchange: the estimators' inputs and the planner's views."""
 
@@ -186,6 +232,7 @@ class _Loop:
         rng_lim = sc.constraints.c_high if cm.range_limited else np.inf
         self.comms = CommsModel(cm.latency_steps, cm.loss_prob, rng_lim, cm.leader)
         self.distributed = sc.estimator.distributed
+        self._unsafe: np.ndarray | None = None  # set by _plan for each decision
         self.n_wind = self.M if self.wind is not None else 0
         self.n_draw = self.M * self.N + self.n_wind + self.comms.n_draws(self.M)
 
@@ -265,7 +312,49 @@ class _Loop:
             q_est,
         )
 
+    def _plan(self, view: SwarmView) -> np.ndarray:
+        """The planner's headings for one view (per run with per-run generators if asked)."""
+        pl, ctx = self.planner, self.ctx
+        self._unsafe = None  # (B,) bool: the safe planners' ``last_unsafe`` report, if any
+        if pl.per_run_rng:
+            parts, flags = [], []
+            for b, rng in enumerate(self._plan_rngs):
+                parts.append(np.asarray(pl.plan(_view_slice(view, b), ctx, rng)))
+                flags.append(getattr(pl, "last_unsafe", None))
+            if any(f is not None for f in flags):
+                self._unsafe = np.array([f is not None and bool(np.any(f)) for f in flags])
+            return np.concatenate(parts)
+        u = np.asarray(pl.plan(view, ctx, self._plan_rngs[0]), dtype=np.float64)
+        flag = getattr(pl, "last_unsafe", None)
+        if flag is not None:
+            self._unsafe = np.asarray(flag, dtype=bool).reshape(self.B)
+        return u
+
     def run(self, progress: bool) -> SimulationResult:
+        """Drive :meth:`steps` with the planner (wall time of each decision recorded)."""
+        self._plan_rngs = planner_rngs(
+            self.seed, self.runs if self.planner.per_run_rng else self.runs[:1]
+        )
+        loop = self.steps(progress)
+        try:
+            step = next(loop)
+            while True:
+                try:
+                    u = None if step.t == self.K else self._plan(step.view)
+                except KeyboardInterrupt as exc:
+                    loop.throw(exc)  # returns the finished steps (StopIteration) or re-raises
+                    raise
+                step = loop.send(u)
+        except StopIteration as stop:
+            return stop.value
+
+    def steps(self, progress: bool) -> Generator[LoopStep, np.ndarray | None, SimulationResult]:
+        """The loop as a generator: yields a :class:`LoopStep` at every ``t = 0..K``.
+
+        Send the headings ``(B, M)`` for ``t < K`` (anything, e.g. None, at ``t = K``); the
+        generator returns the :class:`SimulationResult`. A KeyboardInterrupt thrown in
+        returns the finished steps (``interrupted=True``).
+        """
         sc, B, M, K = self.sc, self.B, self.M, self.K
         ctx, pl = self.ctx, self.planner
         c = ctx.constraints
@@ -300,10 +389,6 @@ class _Loop:
 
         bound = TruthBound(sc, B)
         streams = RunStreams(self.seed, self.runs, self.n_draw, K + 1)
-        if pl.per_run_rng:
-            plan_rngs = planner_rngs(self.seed, self.runs)
-        else:
-            plan_rngs = planner_rngs(self.seed, self.runs[:1])
         self.flt = flt = FaultState(sc.faults, B, M)
         perfect = self.comms.perfect and not sc.faults.affects_comms
         cstate = None if perfect else CommsState(self.comms, pos0, head0)
@@ -351,9 +436,6 @@ class _Loop:
                 done = t
                 if bar is not None:
                     bar.update(1)
-                if t == K:
-                    break
-
                 # -- plan -------------------------------------------------------------
                 view = SwarmView(
                     positions=sh.view_positions,
@@ -366,23 +448,17 @@ class _Loop:
                     local_estimates=x_loc[..., :2],
                     active=flt.active(t),
                 )
+                P_own = P_loc[..., :2, :2] if self.distributed else P_lead[:, None, :2, :2]
                 t0 = time.perf_counter()
-                if pl.per_run_rng:
-                    parts = []
-                    for b in range(B):
-                        parts.append(np.asarray(pl.plan(_view_slice(view, b), ctx, plan_rngs[b])))
-                        flag = getattr(pl, "last_unsafe", None)
-                        if flag is not None:  # the safe planners' report (planners.safety)
-                            reports_unsafe = True
-                            v_unsafe[b, t] = bool(np.any(flag))
-                    u_plan = np.concatenate(parts)
-                else:
-                    u_plan = np.asarray(pl.plan(view, ctx, plan_rngs[0]), dtype=np.float64)
-                    flag = getattr(pl, "last_unsafe", None)
-                    if flag is not None:
-                        reports_unsafe = True
-                        v_unsafe[:, t] = np.asarray(flag, dtype=bool).reshape(B)
+                P_own = np.broadcast_to(P_own, (B, M, 2, 2))
+                u_plan = yield LoopStep(t, view, state, x_loc, P_own, out_ctr[:, t], bound.J)
+                if t == K:
+                    break
                 wall[t] = time.perf_counter() - t0
+                if self._unsafe is not None:  # the safe planners' report (planners.safety)
+                    reports_unsafe = True
+                    v_unsafe[:, t] = self._unsafe
+                u_plan = np.asarray(u_plan, dtype=np.float64)
                 if u_plan.shape != (B, M) or not np.all(np.isfinite(u_plan)):
                     raise ValueError(
                         f"planner {pl.name!r} returned headings of shape {u_plan.shape} "

@@ -266,7 +266,7 @@ class SwarmBatch:
             seed = self.scenario.seed
             self._next_seed = np.random.default_rng(seed)
         else:
-            seed = int(self._next_seed.integers(2**63))
+            seed = int(self._next_seed.integers(10**12))  # Scenario.seed is bounded by 1e12
         if self._loop is not None:
             self._loop.close()
         self.seed, self.result = seed, None

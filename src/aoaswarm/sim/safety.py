@@ -35,6 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..dynamics.constraints import Constraints
+from ..errors import InputError
 
 KINDS = ("collision", "range_low", "range_high", "comms")
 
@@ -108,7 +109,7 @@ class SafetyMetrics:
             return self.step_min_range_m < c.r_low - tol
         if kind == "range_high":
             return self.step_max_range_m > c.r_high + tol
-        raise ValueError(f"`kind` must be one of {', '.join(KINDS)}, got {kind!r}")
+        raise InputError(f"`kind` must be one of {', '.join(KINDS)}, got {kind!r}")
 
     @property
     def violating(self) -> np.ndarray:
@@ -223,27 +224,27 @@ def evaluate_safety(
     SafetyMetrics
     """
     if not isinstance(constraints, Constraints):
-        raise ValueError(f"`constraints` must be a Constraints, got {type(constraints).__name__}")
+        raise InputError(f"`constraints` must be a Constraints, got {type(constraints).__name__}")
     p = np.asarray(positions, dtype=np.float64)
     if p.ndim != 4 or p.shape[-1] != 2:
-        raise ValueError(f"`positions` must have shape (B, K+1, M, 2), got {p.shape}")
+        raise InputError(f"`positions` must have shape (B, K+1, M, 2), got {p.shape}")
     B, K1, M = p.shape[:3]
     e = np.asarray(emitter, dtype=np.float64)
     if e.shape == (B, 2):
         e = np.broadcast_to(e[:, None, :], (B, K1, 2))
     elif e.shape != (B, K1, 2):
-        raise ValueError(f"`emitter` must have shape {(B, K1, 2)} or {(B, 2)}, got {e.shape}")
+        raise InputError(f"`emitter` must have shape {(B, K1, 2)} or {(B, 2)}, got {e.shape}")
     if not (np.all(np.isfinite(p)) and np.all(np.isfinite(e))):
-        raise ValueError("`positions` and `emitter` must be finite")
+        raise InputError("`positions` and `emitter` must be finite")
     tol = float(tol_m)
     if not np.isfinite(tol) or tol < 0.0:
-        raise ValueError(f"`tol_m` must be a finite number >= 0, got {tol_m!r}")
+        raise InputError(f"`tol_m` must be a finite number >= 0, got {tol_m!r}")
     if active is None:
         act = np.ones((B, K1, M), dtype=bool)
     else:
         act = np.asarray(active)
         if act.shape != (B, K1, M) or act.dtype != bool:
-            raise ValueError(f"`active` must be a bool array of shape {(B, K1, M)}")
+            raise InputError(f"`active` must be a bool array of shape {(B, K1, M)}")
     seg = act[:, 1:] & act[:, :-1]  # (B, K, M)
 
     r_lo, r_hi = _step_extremes(p - e[:, :, None, :], act, seg)

@@ -1,0 +1,186 @@
+"""Closed loop: the safe planners keep the constraints on the true paths (issue 12).
+
+Measured with :func:`aoaswarm.sim.evaluate_safety` (DESIGN section 12: true ranges to the true
+emitter and pair distances, more than 1 m past R_l / R_h / c_l / c_h, at every step and
+along the segments between steps).
+
+- Calm air: **zero** violations for straight, CRTO (fast; exhaustive for M <= 3) and DCAG
+  (the bundled model for M = 2, 3), with the paper's localization (ML on mean bearings) and
+  the presets' estimator (EKF with the sample scatter); M = 2, 3 from the presets' start,
+  M = 5 and 8 from starts inside 1 km (a 400 m square and its centre; a 3 x 3 grid of 400 m
+  without its centre, 800 m across).
+- paper-3uav-wind: at least 99.9 % of run-steps clean, no pair ever below c_l / 2.
+- Negative controls: the same scenarios with ``safety=off`` violate (so the tests can fail).
+
+Sizes: the issue asks 200 runs x 200 steps per case; this file flies 24 calm cases, 4 wind
+cases, 4 negative controls and 4 unsafe starts, so it uses 200 steps (the swarm reaches R_l
+at step ~90-110) and 16 runs per calm case (8 for exhaustive CRTO at M = 3: 31^3 joint
+candidates per decision), 24 runs in wind (4824 run-steps: 99.9 % allows 4 violating ones), 8
+per negative control. Measured on the 2-core VM under load ~17 (2026-12-17): 6 min 45 s wall
+for the calm and wind cases with ``-n 2`` (M = 8 CRTO ~80 s each, M = 5 ~55 s, exhaustive M = 3
+~45 s); ~2 min of CPU, which is what a quiet machine's ``make test`` pays.
+
+Known failures, measured on main 714feeb (the first safe planners), kept as strict xfail so
+that they turn into failures (remove the mark) once fixed:
+
+- DCAG has no recursively feasible safety filter yet (issue 12 item 2): calm M = 3 preset,
+  16 runs: every run below R_l as before the safe planners; wind and the unsafe start too.
+- CRTO fast, M = 8 (the 3 x 3 grid), calm: 10/16 runs (preset) and 15/16 (paper) violate from
+  step ~113, closest pair 110 m, range 842 m; 119-148 decisions with no safe joint
+  candidate (``Violations.unsafe``).
+- CRTO fast, M = 5, paper localization: 1/16 runs, closest pair 196 m (2 steps), 27 unsafe
+  decisions.
+- straight, M = 2, paper localization: 2/16 runs, 0.75 % of run-steps, range 809 m, 227
+  unsafe decisions; straight in paper-3uav-wind: 1/24 runs, 0.35 % of run-steps below R_l
+  (907 m), 85 unsafe decisions (the issue asks <= 0.1 %).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from aoaswarm.sim import preset, run_simulation
+
+pytestmark = pytest.mark.slow
+
+#: the paper's localization (ML on the mean bearings; experiments.figures_base)
+PAPER = {"estimator.kind": "ml", "estimator.scatter": False}
+LOCALIZATIONS = {"paper": PAPER, "preset": {}}
+_C = (-10000.0, -5000.0)
+STARTS = {
+    5: [[-9600, -5000], [-10000, -5000], [-10000, -5400], [-9600, -5400], [-9800, -5200]],
+    8: [
+        [_C[0] + dx, _C[1] + dy]
+        for dx in (-400.0, 0.0, 400.0)
+        for dy in (-400.0, 0.0, 400.0)
+        if (dx, dy) != (0.0, 0.0)
+    ],
+}
+STEPS = 200  # the swarm reaches R_l at step ~90-110 from the paper's start
+CALM_RUNS = 16
+EXHAUSTIVE_M3_RUNS = 8  # 31^3 joint candidates per decision
+WIND_RUNS = 24
+NEG_RUNS = 8
+
+
+def scenario(m: int, *, wind: bool = False, localization: str = "preset", runs: int, seed: int):
+    sc = preset("paper-3uav-wind" if wind else ("paper-2uav" if m == 2 else "paper-3uav"))
+    upd = {"runs": runs, "steps": STEPS, "seed": seed, **LOCALIZATIONS[localization]}
+    if m in STARTS:
+        upd["swarm.start"] = STARTS[m]
+    return sc.with_updates(upd)
+
+
+def planners(m: int):
+    """(planner, options) flown for M UAVs: CRTO exhaustive only for M <= 3, DCAG where a
+    bundled model exists."""
+    out = [("straight", {}), ("crto", {"solver": "fast"})]
+    if m <= 3:
+        out.append(("crto", {"solver": "exhaustive"}))
+        out.append(("dcag", {}))
+    return out
+
+
+def _id(m, p, o):
+    return f"M{m}-{p}" + (f"-{o['solver']}" if "solver" in o else "")
+
+
+_DCAG = "DCAG has no recursively feasible safety filter yet (issue 12 item 2)"
+#: case id -> why it fails on main (module docstring for the numbers)
+KNOWN = {
+    "M2-dcag-paper": _DCAG,
+    "M2-dcag-preset": _DCAG,
+    "M3-dcag-paper": _DCAG,
+    "M3-dcag-preset": _DCAG,
+    "M8-crto-fast-paper": "CRTO fast at M = 8: no safe joint candidate found from step ~110",
+    "M8-crto-fast-preset": "CRTO fast at M = 8: no safe joint candidate found from step ~110",
+    "M5-crto-fast-paper": "CRTO fast at M = 5: a pair at 196 m after unsafe decisions",
+    "M2-straight-paper": "straight at M = 2 with ML on mean bearings dips to 809 m",
+    "wind-straight": "straight in wind: 0.35 % of run-steps below R_l",
+    "wind-dcag": _DCAG,
+    "unsafe-dcag": _DCAG,
+}
+
+
+def _param(key, *values):
+    marks = [pytest.mark.xfail(reason=KNOWN[key], strict=True)] if key in KNOWN else []
+    return pytest.param(*values, id=key, marks=marks)
+
+
+CALM = [
+    _param(f"{_id(m, p, o)}-{loc}", m, p, o, loc)
+    for m in (2, 3, 5, 8)
+    for p, o in planners(m)
+    for loc in sorted(LOCALIZATIONS)
+]
+
+
+@pytest.mark.parametrize(("m", "planner", "options", "localization"), CALM)
+def test_calm_air_has_no_violation(m, planner, options, localization):
+    runs = EXHAUSTIVE_M3_RUNS if (m == 3 and options.get("solver") == "exhaustive") else CALM_RUNS
+    sc = scenario(m, localization=localization, runs=runs, seed=1200 + m)
+    res = run_simulation(sc, planner=planner, planner_options=options or None)
+    sf = res.safety
+    assert sf.violating_runs == 0, sf.line()
+    c = sc.constraints
+    assert sf.min_pair_distance_m.min() >= c.c_low - 1.0
+    assert sf.min_range_m.min() >= c.r_low - 1.0
+
+
+@pytest.mark.parametrize(
+    ("planner", "options"),
+    [_param("wind-" + _id(3, p, o)[3:], p, o) for p, o in planners(3)],
+)
+def test_wind_keeps_the_constraints_almost_always(planner, options):
+    sc = scenario(3, wind=True, runs=WIND_RUNS, seed=1299)
+    res = run_simulation(sc, planner=planner, planner_options=options or None)
+    sf = res.safety
+    low = sf.step_flags("collision") | sf.step_flags("range_low")
+    assert low.mean() <= 1e-3, sf.line()
+    assert sf.min_pair_distance_m.min() >= sc.constraints.c_low / 2, sf.line()
+
+
+@pytest.mark.parametrize(
+    ("m", "planner", "options"),
+    [
+        (3, "straight", {}),
+        (3, "crto", {"solver": "fast"}),
+        (3, "dcag", {}),
+        (5, "crto", {"solver": "fast"}),
+    ],
+    ids=["M3-straight", "M3-crto-fast", "M3-dcag", "M5-crto-fast"],
+)
+def test_negative_control_without_the_safety_layer_violates(m, planner, options):
+    sc = scenario(m, runs=NEG_RUNS, seed=1300 + m)
+    res = run_simulation(sc, planner=planner, planner_options={**options, "safety": "off"})
+    sf = res.safety
+    # the dives below R_l of issue 12's table: most runs violate
+    assert sf.violating_runs >= NEG_RUNS // 2, sf.line()
+    assert sf.counts["range_low"].sum() > 0
+    assert np.all(np.isfinite(res.rmse))
+
+
+@pytest.mark.parametrize(
+    ("planner", "options"),
+    [_param("unsafe-" + _id(2, p, o)[3:], p, o) for p, o in planners(2)],
+)
+def test_unsafe_start_is_saved_as_soon_as_possible(planner, options):
+    # 2 UAVs 1.2 km from the emitter heading straight at it: with a 383 m turn radius the
+    # range dips below R_l = 1 km whatever the planner does (the turn circle reaches
+    # sqrt(1200^2 + 383^2) - 383 = 877 m); it must not raise, and be safe once out
+    sc = preset("paper-2uav").with_updates(
+        {
+            "runs": 8,
+            "steps": 80,
+            "seed": 1400,
+            "swarm.start": [[-1200.0, 0.0], [-1200.0, 400.0]],
+            "swarm.headings_deg": [0.0],
+        }
+    )
+    res = run_simulation(sc, planner=planner, planner_options=options or None)
+    sf = res.safety
+    v = sf.violating
+    last = np.where(v.any(1), v.shape[1] - 1 - np.argmax(v[:, ::-1], axis=1), -1)
+    assert np.all(last <= 12), sf.line()  # the turn away takes ~7 steps (90 deg at 15 deg)
+    assert sf.counts["collision"].sum() == 0

@@ -20,11 +20,13 @@ per negative control. Measured on the 2-core VM under load ~17 (2026-12-17): 6 m
 for the calm and wind cases with ``-n 2`` (M = 8 CRTO ~80 s each, M = 5 ~55 s, exhaustive M = 3
 ~45 s); ~2 min of CPU, which is what a quiet machine's ``make test`` pays.
 
-Known failures, measured on main 714feeb (the first safe planners), kept as strict xfail so
-that they turn into failures (remove the mark) once fixed:
+Known failures, measured on main 714feeb (the first safe planners) and, for DCAG, 9b3b024
+(its fallback filter), kept as strict xfail so that they turn into failures (remove the
+mark) once fixed:
 
-- DCAG has no recursively feasible safety filter yet (issue 12 item 2): calm M = 3 preset,
-  16 runs: every run below R_l as before the safe planners; wind and the unsafe start too.
+- DCAG (bundled M = 3 model, per-agent fallback filter): calm M = 3 preset, 16 runs: 5/16
+  runs, 1.93 % of run-steps (range 739 m, pair 191 m); paper-3uav-wind, 24 runs: 1/24, 0.56 %
+  below R_l (642 m); the unsafe start of M = 2 is not saved. M = 2 calm passes.
 - CRTO fast, M = 8 (the 3 x 3 grid), calm: 10/16 runs (preset) and 15/16 (paper) violate from
   step ~113, closest pair 110 m, range 842 m; 119-148 decisions with no safe joint
   candidate (``Violations.unsafe``).
@@ -86,11 +88,9 @@ def _id(m, p, o):
     return f"M{m}-{p}" + (f"-{o['solver']}" if "solver" in o else "")
 
 
-_DCAG = "DCAG has no recursively feasible safety filter yet (issue 12 item 2)"
+_DCAG = "DCAG's per-agent fallback filter still violates at M = 3 (decentralized conflicts)"
 #: case id -> why it fails on main (module docstring for the numbers)
 KNOWN = {
-    "M2-dcag-paper": _DCAG,
-    "M2-dcag-preset": _DCAG,
     "M3-dcag-paper": _DCAG,
     "M3-dcag-preset": _DCAG,
     "M8-crto-fast-paper": "CRTO fast at M = 8: no safe joint candidate found from step ~110",
@@ -99,7 +99,7 @@ KNOWN = {
     "M2-straight-paper": "straight at M = 2 with ML on mean bearings dips to 809 m",
     "wind-straight": "straight in wind: 0.35 % of run-steps below R_l",
     "wind-dcag": _DCAG,
-    "unsafe-dcag": _DCAG,
+    "unsafe-dcag": "DCAG does not save the unsafe start (M = 2) within 12 steps",
 }
 
 

@@ -32,6 +32,21 @@ def test_python_example_of_the_docs_runs(capsys):
     assert line == run_simulation(sc, planner="straight").final_rmse
 
 
+def _scheduler_address(path: Path, *, deadline: float) -> str:
+    """The address in a dask scheduler file, once the scheduler has written all of it.
+
+    The file appears before its JSON is complete: under load a read right after it exists
+    saw an empty file (``json.JSONDecodeError``), so wait until it parses.
+    """
+    while True:
+        try:
+            return json.loads(path.read_text())["address"]
+        except (FileNotFoundError, json.JSONDecodeError, KeyError):
+            if time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
+
+
 @pytest.mark.slow
 def test_dask_scheduler_and_worker_cli_serve_aoaswarm_simulate(tmp_path, capsys):
     dask_cli = shutil.which("dask", path=str(Path(sys.executable).parent))
@@ -54,9 +69,7 @@ def test_dask_scheduler_and_worker_cli_serve_aoaswarm_simulate(tmp_path, capsys)
         )
     ]
     try:
-        deadline = time.monotonic() + 60
-        while not sched_file.exists() and time.monotonic() < deadline:
-            time.sleep(0.05)
+        address = _scheduler_address(sched_file, deadline=time.monotonic() + 60)
         procs.append(
             subprocess.Popen(
                 [
@@ -74,7 +87,6 @@ def test_dask_scheduler_and_worker_cli_serve_aoaswarm_simulate(tmp_path, capsys)
                 stderr=subprocess.DEVNULL,
             )
         )
-        address = json.loads(sched_file.read_text())["address"]
         argv = ["simulate", "--preset", "paper-3uav", "--runs", "24", "--steps", "6"]
         argv += ["--planner", "crto", "--chunk-runs", "6", "--no-plots", "--json", "--quiet"]
         assert main([*argv, "--out", str(tmp_path / "o"), "--scheduler", address]) == 0

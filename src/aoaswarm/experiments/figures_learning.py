@@ -163,15 +163,26 @@ def checkpoint(run, m: int, generation: int, *, paper: bool = True) -> str:
 def dcag_model(run, m: int) -> tuple[dict, str, list[str]]:
     """Planner options, label and notes of the DCAG network the closed-loop figures fly.
 
-    The bundled model for ``m`` UAVs where there is one; otherwise the network trained in
-    this run (improved mode if torch is there, else the paper mode).
+    ``model=auto`` where a model for ``m`` UAVs is bundled (the bundled model if the run's
+    envelope is its own, else one trained for the envelope and cached); otherwise the network
+    trained in this run (improved mode if torch is there, else the paper mode). The note
+    names the model that flies and its envelope.
     """
     from ..learning import bundled_model_path
 
     p = bundled_model_path(m)
-    if p is not None:
-        meta = _model_meta(p)
-        return {}, "DCAG", [f"DCAG: the bundled model {p.name} ({meta})."]
+    if p is not None:  # model=auto: the bundled model if the run's envelope is its own
+        from ..planners.dcag import DCAGPlanner
+
+        pl = DCAGPlanner("auto", progress=run.progress)
+        pl.reset(batch=1, n_uavs=m, context=run.scenario(f"paper-{m}uav").planning_context())
+        path = Path(pl.policy.source)
+        what = "the bundled model" if pl.origin == "bundled" else "a model trained for this run's"
+        what += "" if pl.origin == "bundled" else f" envelope ({pl.origin}, model=auto)"
+        env = pl.policy.envelope
+        env_txt = ", ".join(f"{k} {v}" for k, v in env.to_dict().items() if v is not None)
+        note = f"DCAG: {what} {path.name} ({_model_meta(path)}); envelope: {env_txt}."
+        return {"model": str(path)}, "DCAG", [note]
     paper = training(run, m) is None
     _, cfg = training(run, m, paper=paper)
     path = checkpoint(run, m, cfg.generations, paper=paper)

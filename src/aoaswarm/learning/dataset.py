@@ -79,6 +79,8 @@ class DatasetConfig:
         (``full_circle_headings`` candidates, turn limit lifted), a function of the geometry
         only, which the paper mode (no current heading among its inputs) can represent.
     full_circle_headings : int
+    variance_term : bool
+        Labels with the range-dependent variance information in :math:`J` (default true).
     """
 
     n_uavs: int
@@ -94,6 +96,7 @@ class DatasetConfig:
     spot_check: int = 16
     turn_limited: bool = True
     full_circle_headings: int = 73
+    variance_term: bool = True
 
     def __post_init__(self):
         object.__setattr__(self, "n_uavs", positive_int("n_uavs", self.n_uavs))
@@ -116,6 +119,7 @@ class DatasetConfig:
         object.__setattr__(self, "turn_limited", bool(self.turn_limited))
         n = positive_int("full_circle_headings", self.full_circle_headings)
         object.__setattr__(self, "full_circle_headings", n)
+        object.__setattr__(self, "variance_term", bool(self.variance_term))
 
     def label_context(self, context: PlanningContext) -> PlanningContext:
         """The context the labeller sees (turn limit lifted for paper-style labels)."""
@@ -204,7 +208,9 @@ def sample_configurations(
     return positions, np.asarray(headings).reshape(n, m)
 
 
-def crto_labeller(*, solver="fast", objective="instantaneous", criterion="trace") -> Labeller:
+def crto_labeller(
+    *, solver="fast", objective="instantaneous", criterion="trace", variance_term=True
+) -> Labeller:
     """Labeller calling :func:`aoaswarm.planners.crto.optimize_headings`."""
     from ..planners.crto import optimize_headings
 
@@ -217,6 +223,7 @@ def crto_labeller(*, solver="fast", objective="instantaneous", criterion="trace"
             objective=objective,
             criterion=criterion,
             solver=solver,
+            variance_term=variance_term,
             rng=rng,
         )
         return sol.headings, sol.value, sol.feasible
@@ -268,7 +275,10 @@ def generate_chunk(
     est = np.zeros((n, 2))
     if labeller is None:
         labeller = crto_labeller(
-            solver=config.solver, objective=config.objective, criterion=config.criterion
+            solver=config.solver,
+            objective=config.objective,
+            criterion=config.criterion,
+            variance_term=config.variance_term,
         )
     lctx = config.label_context(context)
     t0 = time.perf_counter()
@@ -281,7 +291,10 @@ def generate_chunk(
     if n_check:
         if reference is None:
             reference = crto_labeller(
-                solver="exhaustive", objective=config.objective, criterion=config.criterion
+                solver="exhaustive",
+                objective=config.objective,
+                criterion=config.criterion,
+                variance_term=config.variance_term,
             )
         ref_h, ref_v, _ = reference(pos[:n_check], head[:n_check], est[:n_check], lctx, rng)
         same = np.all(np.abs(wrap_pi(np.asarray(ref_h) - labels[:n_check])) < 1e-9, axis=-1)

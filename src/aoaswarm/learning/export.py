@@ -16,11 +16,13 @@ sidecar next to the file repeats it for people and tools.
 from __future__ import annotations
 
 import json
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
 
 from ..errors import InputError
+from ..planners.dcag.envelope import DEFAULT_LABEL_SAFETY, Envelope
 from ..planners.dcag.spec import (
     FORMAT_VERSION,
     KIND,
@@ -34,8 +36,48 @@ from .base import MLPWeights
 OPSET = 17
 
 
-def build_metadata(spec: PolicySpec, *, data_hash: str | None = None, **extra) -> dict:
-    """Model metadata: format, spec, feature layout, data hash, package version, extras."""
+def spec_envelope(spec: PolicySpec, context=None, **labels) -> Envelope:
+    """The envelope of ``spec``: its turn limit, grid, step and constraints, the rest from
+    ``context`` (default: the paper's, :func:`~.dataset.default_context`).
+
+    For networks that were not trained on a labelled set (the untrained baseline, test
+    fixtures); a trained policy records its data's envelope (:func:`dataset_envelope`).
+    """
+    from .heading_dataset import default_context
+
+    env = Envelope.from_context(spec.n_uavs, context or default_context(), **labels)
+    return replace(
+        env,
+        u_max=spec.u_max,
+        n_headings=spec.n_headings,
+        step=spec.step,
+        r_low=spec.r_low,
+        r_high=spec.r_high,
+        c_low=spec.c_low,
+    )
+
+
+def dataset_envelope(metadata: dict, *, size_independent: bool = False) -> Envelope:
+    """The envelope of the labels of a dataset (its metadata: context and config)."""
+    from .heading_dataset import context_from_dict
+
+    cfg = metadata.get("config", {})
+    env = Envelope.from_context(
+        None if size_independent else int(metadata["n_uavs"]),
+        context_from_dict(metadata["context"]),
+        criterion=cfg.get("criterion", "trace"),
+        objective=cfg.get("objective", "instantaneous"),
+        variance_term=cfg.get("variance_term", True),
+        safety=cfg.get("label_safety", DEFAULT_LABEL_SAFETY),
+    )
+    return env
+
+
+def build_metadata(
+    spec: PolicySpec, *, data_hash: str | None = None, envelope: Envelope | None = None, **extra
+) -> dict:
+    """Model metadata: format, spec, feature layout, envelope, data hash, package version,
+    extras. ``envelope`` defaults to :func:`spec_envelope` of ``spec``."""
     from .. import __version__
 
     meta = {
@@ -50,6 +92,7 @@ def build_metadata(spec: PolicySpec, *, data_hash: str | None = None, **extra) -
             "n_outputs": spec.n_outputs,
             "order": "self first, then the others in index order",
         },
+        "envelope": (envelope or spec_envelope(spec)).to_dict(),
         "data_hash": data_hash,
         "package_version": __version__,
     }

@@ -30,10 +30,11 @@ import numpy as np
 from ..core.angles import dual_deviation, wrap_pi
 from ..dynamics.kinematics import clip_turn
 from ..errors import InputError
+from ..planners.dcag.envelope import Envelope
 from ..planners.dcag.features import decode, full_view, own_bearing
 from .base import MLPWeights, PolicySpec, mlp_forward, population_forward
 from .dataset import HeadingDataset
-from .export import build_metadata, load_weights, save_policy
+from .export import build_metadata, dataset_envelope, load_weights, save_policy
 
 OPTIMIZERS = ("adam", "cmaes")
 
@@ -88,6 +89,8 @@ class TrainResult:
     generation: int
     data_hash: str
     checkpoints: list[str] = field(default_factory=list)
+    #: envelope of the training labels (:func:`~.export.dataset_envelope`), as a dict
+    envelope: dict | None = None
 
     def final(self) -> dict:
         """Deviation [deg] per UAV of the last generation on both splits."""
@@ -96,9 +99,11 @@ class TrainResult:
         return {k: [h[k] for h in rows] for k in keys}
 
     def metadata(self, config: TrainConfig) -> dict:
+        env = None if self.envelope is None else Envelope.from_dict(self.envelope)
         return build_metadata(
             self.spec,
             data_hash=self.data_hash,
+            envelope=env,
             training={
                 "optimizer": config.optimizer,
                 "generation": self.generation,
@@ -303,7 +308,10 @@ def train(
     record = _Recorder(
         spec, train_set, test_set, config.eval_rows, history, eval_spec(spec, dataset)
     )
-    result = TrainResult(weights, spec, history, base, start, data_hash)
+    envelope = (
+        dataset_envelope(dataset.metadata).to_dict() if "context" in dataset.metadata else None
+    )
+    result = TrainResult(weights, spec, history, base, start, data_hash, envelope=envelope)
     if start == 0 and not history:
         record(0, weights)
         if 0 in config.checkpoints:

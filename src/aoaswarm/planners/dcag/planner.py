@@ -30,11 +30,28 @@ from pathlib import Path
 import numpy as np
 
 from ...core._validate import positive_int
+from ...core.fisher import CRITERIA
 from .. import safety as _safety
 from ..base import Planner, PlanningContext, SwarmView, parse_flag
+from ..crto.base import OBJECTIVES
+from .auto import AutoTraining, auto_policy
+from .envelope import DEFAULT_LABEL_SAFETY, Envelope
 from .features import check_view, full_view
 from .filter import _cis, fallback_filter, safety_filter, safety_params
 from .policy import BUNDLED, DCAGPolicy, bundled_policy, check_impl
+
+
+def _choice(name: str, value, valid) -> str:
+    v = str(value).strip().lower()
+    if v not in valid:
+        raise ValueError(f"`{name}` must be one of {', '.join(valid)}, got {value!r}")
+    return v
+
+
+def _int(name: str, value) -> int:
+    if isinstance(value, str) and value.strip().isdigit():
+        value = int(value)
+    return positive_int(name, value)
 
 
 class DCAGPlanner(Planner):
@@ -42,17 +59,29 @@ class DCAGPlanner(Planner):
 
     Parameters
     ----------
-    model : path, DCAGPolicy, "improved", "paper" or None
+    model : path, DCAGPolicy, "improved", "paper", "auto" or None
         The exported policy. ``None`` or ``"improved"`` loads the bundled default model for
         the swarm size at :meth:`reset`, ``"paper"`` the bundled paper-mode model (bundled:
-        M = 2 and 3; other sizes need a path).
+        M = 2 and 3; other sizes need a path). ``"auto"``: the bundled model if its envelope
+        is the scenario's, else one trained for the scenario's envelope and cached
+        (:mod:`.auto`; the first run trains, later runs reuse it).
     safety : bool
         Apply :func:`safety_filter` and then :func:`~.filter.fallback_filter` (default
         true); false: the network's headings unfiltered (the negative control).
     threads : int
         onnxruntime threads.
     check : bool
-        Refuse a model made for another envelope (turn limit, ranges, step; default true).
+        Refuse a model made for another envelope (:mod:`.envelope`: every quantity its CRTO
+        labels depend on; default true).
+    criterion, objective, variance_term, label_safety
+        The CRTO decision the policy should imitate (part of the envelope; defaults: the
+        CRTO planner's ``trace``, ``instantaneous``, ``true`` and the labeller's margins).
+    cache_dir : path, optional
+        ``model=auto`` cache folder (default :func:`.auto.cache_dir`).
+    auto_samples, auto_epochs, auto_seed : int
+        Sizes of a ``model=auto`` training (:class:`.auto.AutoTraining`).
+    progress : bool
+        Progress bar and time estimate of a ``model=auto`` training on stderr (default true).
     impl : {"numba", "numpy"}
         The features, decoding and safety filter as compiled kernels
         (:mod:`aoaswarm.planners.dcag._kernels`, default) or as the numpy reference
@@ -74,9 +103,21 @@ class DCAGPlanner(Planner):
         threads: int = 1,
         check: bool = True,
         impl: str = "numba",
+        criterion: str = "trace",
+        objective: str = "instantaneous",
+        variance_term=True,
+        label_safety: str = DEFAULT_LABEL_SAFETY,
+        cache_dir=None,
+        auto_samples=20000,
+        auto_epochs=30,
+        auto_seed=0,
+        progress=True,
     ):
         self._kind = "improved"
-        if isinstance(model, str) and model in BUNDLED:
+        self.auto = isinstance(model, str) and model.strip().lower() == "auto"
+        if self.auto:
+            model = None
+        elif isinstance(model, str) and model in BUNDLED:
             self._kind, model = model, None
         elif isinstance(model, str | Path):
             model = DCAGPolicy.load(model, threads=threads)
@@ -92,6 +133,19 @@ class DCAGPlanner(Planner):
         self.threads = positive_int("threads", threads)
         self.check = parse_flag("check", check)
         self.impl = check_impl(str(impl).strip().lower())
+        self.criterion = _choice("criterion", criterion, CRITERIA)
+        self.objective = _choice("objective", objective, OBJECTIVES)
+        self.variance_term = parse_flag("variance_term", variance_term)
+        self.label_safety = str(label_safety)
+        self.cache_dir = cache_dir
+        self.training = AutoTraining(
+            samples=_int("auto_samples", auto_samples),
+            epochs=_int("auto_epochs", auto_epochs),
+            seed=int(auto_seed) if str(auto_seed).strip().isdigit() else auto_seed,
+        )
+        self.progress = parse_flag("progress", progress)
+        #: where the flown policy came from with model=auto ("bundled", "cache", "trained")
+        self.origin: str | None = None
         self._checked: tuple | None = None
         self._sprm = None
         self._wind = _safety.WindPredictor()
@@ -108,20 +162,49 @@ class DCAGPlanner(Planner):
     def policy(self):
         return self._policy
 
+    def wanted_envelope(self, n_uavs: int, context: PlanningContext) -> Envelope:
+        """The envelope the scenario asks for (its context and this planner's options)."""
+        return Envelope.from_context(
+            n_uavs,
+            context,
+            criterion=self.criterion,
+            objective=self.objective,
+            variance_term=self.variance_term,
+            safety=self.label_safety,
+        )
+
     def _ensure(self, n_uavs: int, context: PlanningContext):
         key = (n_uavs, id(context))
         if self._checked == key:
             return self._policy
-        if self._given is None:
+        wanted = self.wanted_envelope(n_uavs, context)
+        if self.auto:
+            if self._policy is None or self._policy.mismatch(wanted):
+                self._policy, self.origin = auto_policy(
+                    wanted,
+                    context,
+                    training=self.training,
+                    folder=self.cache_dir,
+                    threads=self.threads,
+                    progress=self.progress,
+                )
+        elif self._given is None:
             if self._policy is None or self._policy.n_uavs != n_uavs:
                 self._policy = bundled_policy(n_uavs, kind=self._kind, threads=self.threads)
         if self._policy.n_uavs != n_uavs:
             raise ValueError(
                 f"DCAG model {self._policy.source} is for {self._policy.n_uavs} UAVs, "
-                f"the swarm has {n_uavs}"
+                f"the swarm has {n_uavs} (n_uavs: model {self._policy.n_uavs}, scenario "
+                f"{n_uavs}; model=auto trains one for it)"
             )
         if self.check:
-            self._policy.check(n_uavs, context)
+            diff = self._policy.mismatch(wanted)
+            if diff:
+                raise ValueError(
+                    f"DCAG model {self._policy.source} does not match the scenario: "
+                    + "; ".join(diff)
+                    + " (model=auto trains one for it)"
+                )
         self._sprm = safety_params(context)
         self._checked = key
         return self._policy

@@ -4,7 +4,7 @@
 headings::
 
     policy = DCAGPolicy.load("dcag_m2.onnx")          # or bundled_policy(2)
-    policy.check(n_uavs=2, context=context)           # ValueError when the swarm differs
+    policy.check(n_uavs=2, context=context)           # ValueError when the envelope differs
     u_next = policy.decide(local_positions, local_headings, local_estimates)   # (B, M)
 
 The features, the decoding (and, in :class:`~aoaswarm.planners.dcag.DCAGPlanner`, the safety
@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .envelope import Envelope, differences
 from .features import (
     PROXIMITY_STEPS,
     _turn_offsets,
@@ -138,12 +139,29 @@ class DCAGPolicy:
     def n_uavs(self) -> int:
         return self.spec.n_uavs
 
-    def check(self, n_uavs: int, context) -> None:
-        """``ValueError`` if the model was made for another swarm size or envelope."""
-        diff = self.spec.envelope_mismatch(n_uavs, context)
+    @property
+    def envelope(self) -> Envelope | None:
+        """The envelope recorded by training (:mod:`.envelope`), ``None`` if there is none."""
+        env = self.metadata.get("envelope")
+        return None if env is None else Envelope.from_dict(env)
+
+    def mismatch(self, wanted: Envelope) -> list[str]:
+        """Fields where this model's envelope differs from ``wanted`` (empty: it may fly)."""
+        env = self.envelope
+        if env is None:
+            return ["envelope: model none recorded (retrain it, or fly it unchecked: check=off)"]
+        return differences(env, wanted)
+
+    def check(self, n_uavs: int, context, **labels) -> None:
+        """``ValueError`` naming each envelope field where the model differs from the swarm.
+
+        ``labels``: ``criterion``, ``objective``, ``variance_term``, ``safety`` wanted (as
+        :meth:`Envelope.from_context`).
+        """
+        diff = self.mismatch(Envelope.from_context(n_uavs, context, **labels))
         if diff:
             raise ValueError(
-                f"DCAG model {self.source} does not match the swarm: " + "; ".join(diff)
+                f"DCAG model {self.source} does not match the scenario: " + "; ".join(diff)
             )
 
     def outputs(self, features) -> np.ndarray:

@@ -127,7 +127,12 @@ def test_safety_filter_keeps_feasible_proposals_and_fixes_range_violations():
 
 def test_planner_without_a_model_for_the_swarm_size_is_a_value_error(tmp_path):
     with pytest.raises(ValueError, match="no bundled improved DCAG model for 5 UAVs"):
-        DCAGPlanner().reset(batch=1, n_uavs=5, context=CTX)
+        DCAGPlanner("improved").reset(batch=1, n_uavs=5, context=CTX)
+    from aoaswarm.planners.dcag.setpolicy import SetPolicy
+
+    default = DCAGPlanner()  # no per-M model for 5 UAVs: the size-independent one flies
+    default.reset(batch=1, n_uavs=5, context=CTX)
+    assert isinstance(default.policy, SetPolicy)
     spec = PolicySpec(n_uavs=4)
     path = save_policy(
         tmp_path / "m4.onnx",

@@ -75,7 +75,7 @@ def test_swarm_mismatch_is_a_clear_error(tmp_path):
     _, path = _policy(tmp_path, PolicySpec(n_uavs=2))
     pol = DCAGPolicy.load(path)
     pol.check(2, CTX)
-    with pytest.raises(ValueError, match="n_uavs: model 2, swarm 3"):
+    with pytest.raises(ValueError, match="n_uavs: model 2, scenario 3"):
         pol.check(3, CTX)
     from dataclasses import replace
 

@@ -20,6 +20,10 @@ Per M it times, on this machine, in one run:
   forward pass of the same networks for the M agents of one run (issue 15's yardstick;
   ``compiled_decision_over_numpy_forward`` = the one / the other), timed in the same rounds;
 - ``crto_fast_decision_time_s``: one swarm decision of CRTO's ``fast`` solver (same state);
+- ``set_decision_time_s``, ``set_decisions_per_s_batched`` (where the size-independent model
+  is bundled): the same single-run and batched decisions of the size-independent policy
+  (:mod:`aoaswarm.planners.dcag.setpolicy`, with the safety filter), timed in the same rounds
+  as the compiled fixed-size step; ``set_over_fixed``: its single-run time / the fixed-size one;
 - ``labelling_configs_per_s`` (M in ``LABEL_SIZES``): dataset labelling rate of
   :func:`~aoaswarm.learning.dataset.generate_chunk` (CRTO fast, no spot check).
 
@@ -38,6 +42,7 @@ import numpy as np
 from ..planners.base import SwarmView
 from ..planners.dcag.features import full_view
 from ..planners.dcag.policy import DCAGPolicy, bundled_model_path
+from ..planners.dcag.setpolicy import bundled_set_path
 from .base import MLPWeights, PolicySpec
 from .dataset import DatasetConfig, default_context, generate_chunk
 from .export import build_metadata, save_policy
@@ -156,6 +161,7 @@ def bench_dcag(
     context = default_context()
     rng = np.random.default_rng(0)
     rows = []
+    set_planner = DCAGPlanner("set") if bundled_set_path() is not None else None
     with tempfile.TemporaryDirectory() as tmp:
         for m in sizes:
             policy, kind = _policy_for(m, context, Path(tmp))
@@ -170,15 +176,16 @@ def bench_dcag(
             cf_planner.reset(batch=1, n_uavs=m, context=context)
             one = _state(1, m, rng)
             bare = _numpy_forward(policy, one)
-            t_one, t_ref, t_cf, t_bare = _paired_times(
-                [
-                    lambda: planner.plan(one, context, rng),  # noqa: B023
-                    lambda: reference.plan(one, context, rng),  # noqa: B023
-                    lambda: cf_planner.plan(one, context, rng),  # noqa: B023
-                    bare,
-                ],
-                repeats,
-            )
+            timed = [
+                lambda: planner.plan(one, context, rng),  # noqa: B023
+                lambda: reference.plan(one, context, rng),  # noqa: B023
+                lambda: cf_planner.plan(one, context, rng),  # noqa: B023
+                bare,
+            ]
+            if set_planner is not None:
+                set_planner.reset(batch=1, n_uavs=m, context=context)
+                timed.append(lambda: set_planner.plan(one, context, rng))  # noqa: B023
+            t_one, t_ref, t_cf, t_bare, *t_set = _paired_times(timed, repeats)
             t_pol = _median_time(
                 lambda: policy.decide(  # noqa: B023
                     one.local_positions,  # noqa: B023
@@ -187,7 +194,7 @@ def bench_dcag(
                 ),
                 repeats,
             )
-            per_batch, ref_batch = {}, {}
+            per_batch, ref_batch, set_batch = {}, {}, {}
             for b in batches:
                 many = _state(b, m, rng)
                 t, tr = _paired_times(
@@ -199,6 +206,9 @@ def bench_dcag(
                 )
                 per_batch[str(b)] = b * m / t
                 ref_batch[str(b)] = b * m / tr
+                if set_planner is not None:
+                    (ts,) = _paired_times([lambda: set_planner.plan(many, context, rng)], 5)  # noqa: B023
+                    set_batch[str(b)] = b * m / ts
             t_crto = _median_time(
                 lambda: optimize_headings(
                     one.positions,  # noqa: B023
@@ -228,6 +238,10 @@ def bench_dcag(
                 "crto_fast_decision_time_s": t_crto,
                 "crto_over_dcag": t_crto / t_one,
             }
+            if set_planner is not None:
+                row["set_decision_time_s"] = t_set[0]
+                row["set_decisions_per_s_batched"] = max(set_batch.values())
+                row["set_over_fixed"] = t_set[0] / t_one
             if m in LABEL_SIZES:
                 n = label_configs if m <= 3 else max(16, label_configs // 8)
                 cfg = DatasetConfig(n_uavs=m, n_samples=n, chunk_size=n, spot_check=0)

@@ -410,22 +410,41 @@ class CRTOPlanner(Planner):
         if self.safety:
             cov = _safety.covariance_from_info(view.info)
             forecast = self._wind(view.positions, view.headings, view.step, context)
-        sol = self.solve(
-            view.positions,
-            view.headings,
-            view.estimate,
-            context,
-            info=info,
-            rng=rng,
-            cov=cov,
-            forecast=forecast,
-        )
-        self.last_unsafe = ~sol.feasible.reshape(-1) if self.safety else None
+        if view.active is not None and not np.all(view.active):  # fly the remaining swarm
+            from .active import plan_active, sub_forecast
+
+            def solve(p, h, e, runs, keep):
+                return self.solve(
+                    p,
+                    h,
+                    e,
+                    context,
+                    info=None if info is None else info[runs],
+                    rng=rng,
+                    cov=None if cov is None else cov[runs],
+                    forecast=sub_forecast(forecast, runs, keep),
+                )
+
+            u, states, feasible = plan_active(view, view.active, solve)
+        else:
+            sol = self.solve(
+                view.positions,
+                view.headings,
+                view.estimate,
+                context,
+                info=info,
+                rng=rng,
+                cov=cov,
+                forecast=forecast,
+            )
+            u, states = sol.headings, int(np.prod(sol.value.shape, dtype=np.int64))
+            feasible = sol.feasible.reshape(-1)
+        self.last_unsafe = ~feasible if self.safety else None
         self._wall_s += time.perf_counter() - t0
-        self._states += int(np.prod(sol.value.shape, dtype=np.int64))
+        self._states += states
         self._calls += 1
         self._n_uavs = view.n_uavs
-        return sol.headings
+        return u
 
     def decision_delay(self, context: PlanningContext) -> float:
         """Compute time + comms latency [s] of one decision."""

@@ -2,7 +2,8 @@
 
 :func:`auto_policy` looks, in order, for
 
-1. the bundled model for the swarm size, if its envelope (:mod:`.envelope`) is the scenario's;
+1. the bundled model for the swarm size, then the bundled size-independent one, if its
+   envelope (:mod:`.envelope`) is the scenario's;
 2. a model in the cache folder (:func:`cache_dir`) under the envelope's key;
 3. otherwise it trains one (CRTO-labelled dataset for the envelope, then the network; a
    progress bar and a time estimate on stderr) and stores it there (ONNX + JSON metadata,
@@ -29,6 +30,7 @@ from pathlib import Path
 from ...core._validate import positive_int
 from .envelope import Envelope, differences
 from .policy import DCAGPolicy, bundled_model_path
+from .setpolicy import SetPolicy, bundled_set_path
 
 #: environment variable naming the cache folder (tests, shared machines)
 CACHE_ENV = "AOASWARM_CACHE_DIR"
@@ -113,6 +115,11 @@ def auto_policy(
     bundled = bundled_model_path(envelope.n_uavs)
     if bundled is not None:
         policy = DCAGPolicy.load(bundled, threads=threads)
+        if not policy.mismatch(envelope):
+            return policy, "bundled"
+    bundled = bundled_set_path()
+    if bundled is not None:
+        policy = SetPolicy.load(bundled, threads=threads)
         if not policy.mismatch(envelope):
             return policy, "bundled"
     path = cached_path(envelope, training, cache_dir(folder))

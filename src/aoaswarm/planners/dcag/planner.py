@@ -38,7 +38,8 @@ from .auto import AutoTraining, auto_policy
 from .envelope import DEFAULT_LABEL_SAFETY, Envelope
 from .features import check_view, full_view
 from .filter import _cis, fallback_filter, safety_filter, safety_params
-from .policy import BUNDLED, DCAGPolicy, bundled_policy, check_impl
+from .policy import BUNDLED, DCAGPolicy, bundled_model_path, bundled_policy, check_impl
+from .setpolicy import SetPolicy, bundled_set_path, load_policy
 
 
 def _choice(name: str, value, valid) -> str:
@@ -59,12 +60,14 @@ class DCAGPlanner(Planner):
 
     Parameters
     ----------
-    model : path, DCAGPolicy, "improved", "paper", "auto" or None
-        The exported policy. ``None`` or ``"improved"`` loads the bundled default model for
-        the swarm size at :meth:`reset`, ``"paper"`` the bundled paper-mode model (bundled:
-        M = 2 and 3; other sizes need a path). ``"auto"``: the bundled model if its envelope
-        is the scenario's, else one trained for the scenario's envelope and cached
-        (:mod:`.auto`; the first run trains, later runs reuse it).
+    model : path, DCAGPolicy, SetPolicy, "improved", "paper", "set", "auto" or None
+        The exported policy. ``"improved"`` loads the bundled per-M model for the swarm size
+        at :meth:`reset`, ``"paper"`` the bundled paper-mode one (bundled: M = 2 and 3),
+        ``"set"`` the bundled size-independent model (:mod:`.setpolicy`, any M in 2..12);
+        ``None``: the per-M model where one is bundled, else the size-independent one.
+        ``"auto"``: a bundled model if its envelope is the scenario's, else one trained for
+        the scenario's envelope and cached (:mod:`.auto`; the first run trains, later runs
+        reuse it). A path may hold either kind of model.
     safety : bool
         Apply :func:`safety_filter` and then :func:`~.filter.fallback_filter` (default
         true); false: the network's headings unfiltered (the negative control).
@@ -115,15 +118,17 @@ class DCAGPlanner(Planner):
     ):
         self._kind = "improved"
         self.auto = isinstance(model, str) and model.strip().lower() == "auto"
-        if self.auto:
+        self._default = model is None
+        if self.auto or model is None:
             model = None
-        elif isinstance(model, str) and model in BUNDLED:
+        elif isinstance(model, str) and model in (*BUNDLED, "set"):
             self._kind, model = model, None
         elif isinstance(model, str | Path):
-            model = DCAGPolicy.load(model, threads=threads)
-        elif model is not None and not isinstance(model, DCAGPolicy):
+            model = load_policy(model, threads=threads)
+        elif not isinstance(model, DCAGPolicy | SetPolicy):
             raise ValueError(
-                f"`model` must be a path, a DCAGPolicy or None, got {type(model).__name__}"
+                f"`model` must be a path, a DCAGPolicy, a SetPolicy or None, got "
+                f"{type(model).__name__}"
             )
         self._given = model
         self._policy = model
@@ -189,9 +194,9 @@ class DCAGPlanner(Planner):
                     progress=self.progress,
                 )
         elif self._given is None:
-            if self._policy is None or self._policy.n_uavs != n_uavs:
-                self._policy = bundled_policy(n_uavs, kind=self._kind, threads=self.threads)
-        if self._policy.n_uavs != n_uavs:
+            if self._policy is None or self._policy.n_uavs not in (None, n_uavs):
+                self._policy = self._bundled(n_uavs)
+        if self._policy.n_uavs not in (None, n_uavs):
             raise ValueError(
                 f"DCAG model {self._policy.source} is for {self._policy.n_uavs} UAVs, "
                 f"the swarm has {n_uavs} (n_uavs: model {self._policy.n_uavs}, scenario "
@@ -209,6 +214,14 @@ class DCAGPlanner(Planner):
         self._checked = key
         return self._policy
 
+    def _bundled(self, n_uavs: int):
+        if self._kind == "set" or (self._default and bundled_model_path(n_uavs) is None):
+            p = bundled_set_path()
+            if p is None:
+                raise ValueError("no bundled size-independent DCAG model in this installation")
+            return SetPolicy.load(p, threads=self.threads)
+        return bundled_policy(n_uavs, kind=self._kind, threads=self.threads)
+
     def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:
         self._checked = None
         self._wind.reset(context, batch, n_uavs)
@@ -221,16 +234,25 @@ class DCAGPlanner(Planner):
         """Next headings ``(B, M)``; agent ``a`` uses ``view.local_*[:, a]`` only."""
         policy = self._ensure(view.n_uavs, context)
         lp, lh, le = check_view(*local_view(view))  # validated once for the whole step
-        if self.impl == "numba":
+        active = None if view.active is None else np.asarray(view.active, dtype=bool)
+        if isinstance(policy, SetPolicy):
+            # agent a pools the UAVs it hears: the active ones other than itself
+            heard = None if active is None else np.broadcast_to(active[:, None, :], lp.shape[:3])
+            u = policy.decide_checked(lp, lh, le, heard)
+            if self.safety:
+                u = safety_filter(u, lp, lh, le, context)
+        elif self.impl == "numba":
             u = policy.decide_fast(lp, lh, le, self._sprm if self.safety else None)
         else:
-            eu = _cis(lh)  # e^{i u_j} in every agent's own view: for the features and the filter
+            eu = _cis(lh)  # e^{i u_j} in every agent's own view: features and filter
             u = policy.decide_checked(lp, lh, le, cis_lh=eu, impl="numpy")
             if self.safety:
                 u = safety_filter(u, lp, lh, le, context, cis_headings=eu)
-        if not self.safety:
-            return u
-        return self._fallback(u, lp, lh, le, view, context)
+        if self.safety:
+            u = self._fallback(u, lp, lh, le, view, context)
+        if active is not None:  # a lost UAV keeps its last heading (the engine freezes it)
+            u = np.where(active, u, view.headings)
+        return u
 
     def _fallback(self, u, lp, lh, le, view, context):
         """The fallback filter with the agents' memory of the others' last turns."""

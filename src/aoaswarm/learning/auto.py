@@ -19,6 +19,7 @@ import time
 from dataclasses import replace
 from pathlib import Path
 
+from ..errors import InputError
 from ..planners.dcag.envelope import DEFAULT_LABEL_SAFETY, Envelope, differences
 from ..planners.dcag.policy import bundled_model_path
 from ..planners.dcag.spec import PolicySpec
@@ -62,7 +63,7 @@ def train_for_envelope(envelope: Envelope, context, path, *, training, progress=
     from .train import TrainConfig, train
 
     if envelope.safety != DEFAULT_LABEL_SAFETY:
-        raise ValueError(
+        raise InputError(
             f"label_safety: no labeller for safety margins {envelope.safety!r} "
             f"(available: {DEFAULT_LABEL_SAFETY!r})"
         )
@@ -92,7 +93,7 @@ def train_for_envelope(envelope: Envelope, context, path, *, training, progress=
     got = dataset_envelope(ds.metadata)
     diff = differences(got, envelope)
     if diff:  # the labels must be exactly what was asked for
-        raise ValueError(f"the labelled set does not have the envelope asked for: {diff}")
+        raise InputError(f"the labelled set does not have the envelope asked for: {diff}")
     t_data = time.perf_counter() - t0
     spec = PolicySpec.from_context(m, context, mode="improved")
     tcfg = TrainConfig(generations=training.epochs, seed=training.seed)

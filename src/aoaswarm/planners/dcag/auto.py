@@ -28,6 +28,7 @@ from importlib import import_module
 from pathlib import Path
 
 from ...core._validate import positive_int
+from ...errors import InputError
 from .envelope import Envelope, differences
 from .policy import DCAGPolicy, bundled_model_path
 from .setpolicy import SetPolicy, bundled_set_path
@@ -70,7 +71,7 @@ class AutoTraining:
         object.__setattr__(self, "samples", positive_int("auto_samples", self.samples))
         object.__setattr__(self, "epochs", positive_int("auto_epochs", self.epochs))
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise ValueError(f"`auto_seed` must be an integer >= 0, got {self.seed!r}")
+            raise InputError(f"`auto_seed` must be an integer >= 0, got {self.seed!r}")
 
 
 def cache_key(envelope: Envelope, training: AutoTraining) -> str:
@@ -91,7 +92,7 @@ def _trainer():
     try:
         return getattr(import_module(module), fn)
     except ModuleNotFoundError as exc:  # pragma: no cover - the [train] extra is missing
-        raise ValueError(
+        raise InputError(
             f"model=auto must train a DCAG policy for this envelope, but the training "
             f"package is not available ({exc.name}); install aoaswarm[train]"
         ) from None
@@ -111,7 +112,7 @@ def auto_policy(
     ``"trained"``). ``trainer`` overrides :data:`TRAINER` (same signature)."""
     training = training or AutoTraining()
     if envelope.n_uavs is None:
-        raise ValueError("model=auto needs the swarm size of the envelope")
+        raise InputError("model=auto needs the swarm size of the envelope")
     bundled = bundled_model_path(envelope.n_uavs)
     if bundled is not None:
         policy = DCAGPolicy.load(bundled, threads=threads)
@@ -130,5 +131,5 @@ def auto_policy(
     policy = DCAGPolicy.load(path, threads=threads)
     diff = differences(policy.envelope, envelope) if policy.envelope else ["no envelope"]
     if diff:
-        raise ValueError(f"cached DCAG model {path} does not hold its key's envelope: {diff}")
+        raise InputError(f"cached DCAG model {path} does not hold its key's envelope: {diff}")
     return policy, how

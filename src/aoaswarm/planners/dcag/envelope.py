@@ -20,6 +20,8 @@ import json
 import math
 from dataclasses import asdict, dataclass, fields
 
+from ...errors import InputError
+
 NOISE_MODELS = ("range", "constant")
 #: what the labels of today's CRTO labeller carry as safety margins
 DEFAULT_LABEL_SAFETY = "none"
@@ -78,11 +80,11 @@ class Envelope:
 
     def __post_init__(self):
         if self.noise not in NOISE_MODELS:
-            raise ValueError(f"`noise` must be one of {NOISE_MODELS}, got {self.noise!r}")
+            raise InputError(f"`noise` must be one of {NOISE_MODELS}, got {self.noise!r}")
         for name in ("u_max", "step", "r_low", "r_high", "c_low", "c_high"):
             v = float(getattr(self, name))
             if not math.isfinite(v) or v < 0:
-                raise ValueError(f"`{name}` must be finite and >= 0, got {v}")
+                raise InputError(f"`{name}` must be finite and >= 0, got {v}")
             object.__setattr__(self, name, v)
         object.__setattr__(self, "variance_term", bool(self.variance_term))
         object.__setattr__(self, "samples", int(self.samples))
@@ -113,7 +115,7 @@ class Envelope:
             kind = "constant"
             params["sigma"] = float(noise.sigma)
         else:
-            raise ValueError(f"unknown noise model {type(noise).__name__} for a DCAG envelope")
+            raise InputError(f"unknown noise model {type(noise).__name__} for a DCAG envelope")
         return cls(
             n_uavs=n_uavs,
             u_max=c.u_max,
@@ -140,7 +142,7 @@ class Envelope:
         try:
             return cls(**{f.name: d[f.name] for f in fields(cls) if f.name in d})
         except (TypeError, ValueError) as exc:
-            raise ValueError(f"invalid DCAG envelope {d!r}: {exc}") from exc
+            raise InputError(f"invalid DCAG envelope {d!r}: {exc}") from exc
 
     def size_independent(self) -> Envelope:
         """The same envelope without a swarm size."""

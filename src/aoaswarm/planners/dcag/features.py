@@ -33,6 +33,7 @@ from functools import lru_cache
 import numpy as np
 
 from ...core.angles import dual_decode, wrap_2pi, wrap_pi
+from ...errors import InputError
 from .spec import PolicySpec
 
 #: distance scale of the proximity indicators, in steps v0*T
@@ -77,12 +78,12 @@ def check_view(local_positions, local_headings, local_estimates):
     lh = np.ascontiguousarray(local_headings, dtype=np.float64)
     le = np.ascontiguousarray(local_estimates, dtype=np.float64)
     if lp.ndim != 4 or lp.shape[1] != lp.shape[2] or lp.shape[3] != 2:
-        raise ValueError(f"`local_positions` must have shape (B, M, M, 2), got {lp.shape}")
+        raise InputError(f"`local_positions` must have shape (B, M, M, 2), got {lp.shape}")
     b, m = lp.shape[:2]
     if lh.shape != (b, m, m):
-        raise ValueError(f"`local_headings` must have shape {(b, m, m)}, got {lh.shape}")
+        raise InputError(f"`local_headings` must have shape {(b, m, m)}, got {lh.shape}")
     if le.shape != (b, m, 2):
-        raise ValueError(f"`local_estimates` must have shape {(b, m, 2)}, got {le.shape}")
+        raise InputError(f"`local_estimates` must have shape {(b, m, 2)}, got {le.shape}")
     return lp, lh, le
 
 
@@ -150,7 +151,7 @@ def encode_checked(spec: PolicySpec, lp, lh, le, dtype=np.float64, cis_lh=None) 
     """
     b, m = lp.shape[:2]
     if m != spec.n_uavs:
-        raise ValueError(f"the view has {m} UAVs, the policy is for {spec.n_uavs}")
+        raise InputError(f"the view has {m} UAVs, the policy is for {spec.n_uavs}")
     zp = lp.view(np.complex128)[..., 0]  # (B, M, M): agent a's belief of UAV j
     dz = le.view(np.complex128) - zp  # estimate (B, M, 1) minus UAV j
     r = np.abs(dz)

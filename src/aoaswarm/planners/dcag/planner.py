@@ -31,6 +31,7 @@ import numpy as np
 
 from ...core._validate import positive_int
 from ...core.fisher import CRITERIA
+from ...errors import InputError
 from .. import safety as _safety
 from ..base import Planner, PlanningContext, SwarmView, parse_flag
 from ..crto.base import OBJECTIVES
@@ -45,7 +46,7 @@ from .setpolicy import SetPolicy, bundled_set_path, load_policy
 def _choice(name: str, value, valid) -> str:
     v = str(value).strip().lower()
     if v not in valid:
-        raise ValueError(f"`{name}` must be one of {', '.join(valid)}, got {value!r}")
+        raise InputError(f"`{name}` must be one of {', '.join(valid)}, got {value!r}")
     return v
 
 
@@ -126,7 +127,7 @@ class DCAGPlanner(Planner):
         elif isinstance(model, str | Path):
             model = load_policy(model, threads=threads)
         elif not isinstance(model, DCAGPolicy | SetPolicy):
-            raise ValueError(
+            raise InputError(
                 f"`model` must be a path, a DCAGPolicy, a SetPolicy or None, got "
                 f"{type(model).__name__}"
             )
@@ -197,7 +198,7 @@ class DCAGPlanner(Planner):
             if self._policy is None or self._policy.n_uavs not in (None, n_uavs):
                 self._policy = self._bundled(n_uavs)
         if self._policy.n_uavs not in (None, n_uavs):
-            raise ValueError(
+            raise InputError(
                 f"DCAG model {self._policy.source} is for {self._policy.n_uavs} UAVs, "
                 f"the swarm has {n_uavs} (n_uavs: model {self._policy.n_uavs}, scenario "
                 f"{n_uavs}; model=auto trains one for it)"
@@ -205,7 +206,7 @@ class DCAGPlanner(Planner):
         if self.check:
             diff = self._policy.mismatch(wanted)
             if diff:
-                raise ValueError(
+                raise InputError(
                     f"DCAG model {self._policy.source} does not match the scenario: "
                     + "; ".join(diff)
                     + " (model=auto trains one for it)"
@@ -218,7 +219,7 @@ class DCAGPlanner(Planner):
         if self._kind == "set" or (self._default and bundled_model_path(n_uavs) is None):
             p = bundled_set_path()
             if p is None:
-                raise ValueError("no bundled size-independent DCAG model in this installation")
+                raise InputError("no bundled size-independent DCAG model in this installation")
             return SetPolicy.load(p, threads=self.threads)
         return bundled_policy(n_uavs, kind=self._kind, threads=self.threads)
 
@@ -284,6 +285,6 @@ def local_view(view: SwarmView):
     """The view's local fields, or the full shared view when the simulator gives none."""
     if view.local_positions is not None:
         if view.local_headings is None or view.local_estimates is None:
-            raise ValueError("a SwarmView with `local_positions` needs local headings/estimates")
+            raise InputError("a SwarmView with `local_positions` needs local headings/estimates")
         return view.local_positions, view.local_headings, view.local_estimates
     return full_view(view.positions, view.headings, view.estimate)

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...errors import InputError
 from .envelope import Envelope, differences
 from .features import (
     PROXIMITY_STEPS,
@@ -44,14 +45,14 @@ IMPLS = ("numba", "numpy")
 def check_impl(impl) -> str:
     """``impl`` if it is one of :data:`IMPLS` (``ValueError`` otherwise)."""
     if impl not in IMPLS:
-        raise ValueError(f"`impl` must be one of {IMPLS}, got {impl!r}")
+        raise InputError(f"`impl` must be one of {IMPLS}, got {impl!r}")
     return impl
 
 
 def bundled_model_path(n_uavs: int, kind: str = "improved") -> Path | None:
     """Path of the bundled ``kind`` model for ``n_uavs`` UAVs, or ``None`` when there is none."""
     if kind not in BUNDLED:
-        raise ValueError(f"`kind` must be one of {tuple(BUNDLED)}, got {kind!r}")
+        raise InputError(f"`kind` must be one of {tuple(BUNDLED)}, got {kind!r}")
     p = resources.files("aoaswarm") / "models" / BUNDLED[kind].format(m=int(n_uavs))
     return Path(str(p)) if p.is_file() else None
 
@@ -86,7 +87,7 @@ class DCAGPolicy:
                 model, sess_options=opts, providers=["CPUExecutionProvider"]
             )
         except Exception as exc:  # onnxruntime raises its own (Fail, InvalidProtobuf, ...)
-            raise ValueError(f"cannot load DCAG model {source}: {exc}") from exc
+            raise InputError(f"cannot load DCAG model {source}: {exc}") from exc
         props = dict(self._session.get_modelmeta().custom_metadata_map)
         self.metadata = read_metadata_props(props, source)
         self.spec = PolicySpec.from_dict(self.metadata["spec"])
@@ -100,7 +101,7 @@ class DCAGPolicy:
             or list(inp[0].shape[1:]) != want_in
             or list(out[0].shape[1:]) != want_out
         ):
-            raise ValueError(
+            raise InputError(
                 f"{source}: graph inputs/outputs do not match its metadata "
                 f"(expected (batch, {want_in}) -> (batch, {want_out}))"
             )
@@ -132,7 +133,7 @@ class DCAGPolicy:
         try:
             data = p.read_bytes()
         except OSError as exc:
-            raise ValueError(f"cannot read DCAG model {p}: {exc.strerror or exc}") from exc
+            raise InputError(f"cannot read DCAG model {p}: {exc.strerror or exc}") from exc
         return cls(data, source=str(p), threads=threads)
 
     @property
@@ -160,7 +161,7 @@ class DCAGPolicy:
         """
         diff = self.mismatch(Envelope.from_context(n_uavs, context, **labels))
         if diff:
-            raise ValueError(
+            raise InputError(
                 f"DCAG model {self.source} does not match the scenario: " + "; ".join(diff)
             )
 
@@ -168,7 +169,7 @@ class DCAGPolicy:
         """Raw network outputs ``(B, M, O)`` (float64) for features ``(B, M, F)``."""
         x = np.ascontiguousarray(features, dtype=np.float32)
         if x.ndim != 3 or x.shape[1:] != (self.spec.n_uavs, self.spec.n_features):
-            raise ValueError(
+            raise InputError(
                 f"`features` must have shape (B, {self.spec.n_uavs}, {self.spec.n_features}), "
                 f"got {x.shape}"
             )
@@ -207,7 +208,7 @@ class DCAGPolicy:
         spec = self.spec
         b, m = lp.shape[:2]
         if m != spec.n_uavs:
-            raise ValueError(f"the view has {m} UAVs, the policy is for {spec.n_uavs}")
+            raise InputError(f"the view has {m} UAVs, the policy is for {spec.n_uavs}")
         f, cs = self._scratch(b)
         if spec.mode == "improved":
             K.encode_improved(lp, lh, le, self._prm, f, cs)
@@ -301,7 +302,7 @@ def bundled_policy(n_uavs: int, *, kind: str = "improved", threads: int = 1) -> 
     p = bundled_model_path(n_uavs, kind)
     if p is None:
         have = ", ".join(map(str, bundled_sizes(kind))) or "none"
-        raise ValueError(
+        raise InputError(
             f"no bundled {kind} DCAG model for {n_uavs} UAVs (bundled: M = {have}); train one "
             "with `aoaswarm dataset` + `aoaswarm train` and pass its path as the model"
         )

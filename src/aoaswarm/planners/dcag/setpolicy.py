@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...errors import InputError
 from .envelope import Envelope, differences
 from .features import PROXIMITY_STEPS, check_view
 
@@ -64,13 +65,13 @@ class SetPolicySpec:
 
     def __post_init__(self):
         if self.pooling not in POOLINGS:
-            raise ValueError(f"`pooling` must be one of {POOLINGS}, got {self.pooling!r}")
+            raise InputError(f"`pooling` must be one of {POOLINGS}, got {self.pooling!r}")
         object.__setattr__(self, "encoder", tuple(int(h) for h in self.encoder))
         object.__setattr__(self, "head", tuple(int(h) for h in self.head))
         if not self.encoder or not self.head or min(self.encoder + self.head) < 1:
-            raise ValueError("`encoder` and `head` need at least one layer of >= 1 unit")
+            raise InputError("`encoder` and `head` need at least one layer of >= 1 unit")
         if int(self.n_headings) < 2:
-            raise ValueError(f"`n_headings` must be >= 2, got {self.n_headings}")
+            raise InputError(f"`n_headings` must be >= 2, got {self.n_headings}")
 
     @property
     def pooled_width(self) -> int:
@@ -160,7 +161,7 @@ def load_policy(path, *, threads: int = 1):
     try:
         data = p.read_bytes()
     except OSError as exc:
-        raise ValueError(f"cannot read DCAG model {p}: {exc.strerror or exc}") from exc
+        raise InputError(f"cannot read DCAG model {p}: {exc.strerror or exc}") from exc
     try:
         return DCAGPolicy(data, source=str(p), threads=threads)
     except ValueError as exc:
@@ -172,10 +173,10 @@ def load_policy(path, *, threads: int = 1):
 def read_set_metadata(props: dict, source) -> dict:
     raw = props.get("aoaswarm")
     if raw is None:
-        raise ValueError(f"{source} is not an aoaswarm DCAG model (no 'aoaswarm' metadata)")
+        raise InputError(f"{source} is not an aoaswarm DCAG model (no 'aoaswarm' metadata)")
     meta = json.loads(raw)
     if meta.get("kind") != SET_KIND or meta.get("format") != SET_FORMAT:
-        raise ValueError(f"{source} is not a size-independent DCAG model of format {SET_FORMAT}")
+        raise InputError(f"{source} is not a size-independent DCAG model of format {SET_FORMAT}")
     return meta
 
 
@@ -197,7 +198,7 @@ class SetPolicy:
                 model, sess_options=opts, providers=["CPUExecutionProvider"]
             )
         except Exception as exc:  # onnxruntime's own exception types
-            raise ValueError(f"cannot load DCAG model {source}: {exc}") from exc
+            raise InputError(f"cannot load DCAG model {source}: {exc}") from exc
         props = dict(self._session.get_modelmeta().custom_metadata_map)
         self.metadata = read_set_metadata(props, source)
         s = dict(self.metadata["spec"])
@@ -211,7 +212,7 @@ class SetPolicy:
         try:
             data = p.read_bytes()
         except OSError as exc:
-            raise ValueError(f"cannot read DCAG model {p}: {exc.strerror or exc}") from exc
+            raise InputError(f"cannot read DCAG model {p}: {exc.strerror or exc}") from exc
         return cls(data, source=str(p), threads=threads)
 
     @property

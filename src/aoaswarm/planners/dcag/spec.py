@@ -28,6 +28,7 @@ from functools import cached_property
 import numpy as np
 
 from ...core._validate import positive_int, positive_scalar
+from ...errors import InputError
 
 MODES = ("paper", "improved")
 HEADS = ("dual", "classes", "sincos")
@@ -80,27 +81,27 @@ class PolicySpec:
     def __post_init__(self):
         object.__setattr__(self, "n_uavs", positive_int("n_uavs", self.n_uavs))
         if self.n_uavs < 2:
-            raise ValueError(f"`n_uavs` must be >= 2 for a swarm policy, got {self.n_uavs}")
+            raise InputError(f"`n_uavs` must be >= 2 for a swarm policy, got {self.n_uavs}")
         if self.mode not in MODES:
-            raise ValueError(f"`mode` must be one of {MODES}, got {self.mode!r}")
+            raise InputError(f"`mode` must be one of {MODES}, got {self.mode!r}")
         if self.head not in HEADS:
-            raise ValueError(f"`head` must be one of {HEADS}, got {self.head!r}")
+            raise InputError(f"`head` must be one of {HEADS}, got {self.head!r}")
         if (self.mode == "paper") != (self.head == "dual"):
-            raise ValueError(
+            raise InputError(
                 f"`head` {self.head!r} does not fit `mode` {self.mode!r}: the paper mode uses "
                 "'dual', the improved mode 'classes' or 'sincos'"
             )
         if self.activation not in ACTIVATIONS:
-            raise ValueError(f"`activation` must be one of {ACTIVATIONS}, got {self.activation!r}")
+            raise InputError(f"`activation` must be one of {ACTIVATIONS}, got {self.activation!r}")
         hidden = tuple(positive_int("hidden", h) for h in self.hidden)
         object.__setattr__(self, "hidden", hidden)
         object.__setattr__(self, "n_headings", positive_int("n_headings", self.n_headings))
         if self.head == "classes" and self.n_headings < 2:
-            raise ValueError("`n_headings` must be >= 2 for the 'classes' head")
+            raise InputError("`n_headings` must be >= 2 for the 'classes' head")
         for name in ("u_max", "r_low", "r_high", "c_low", "step"):
             object.__setattr__(self, name, positive_scalar(name, getattr(self, name)))
         if self.r_high <= self.r_low:
-            raise ValueError(f"`r_high` ({self.r_high}) must exceed `r_low` ({self.r_low})")
+            raise InputError(f"`r_high` ({self.r_high}) must exceed `r_low` ({self.r_low})")
 
     # -- constructors -------------------------------------------------------------------
     @classmethod
@@ -163,7 +164,7 @@ class PolicySpec:
             d["hidden"] = tuple(d["hidden"])
             return cls(**d)
         except (KeyError, TypeError) as exc:
-            raise ValueError(f"invalid policy spec {d!r}: {exc}") from exc
+            raise InputError(f"invalid policy spec {d!r}: {exc}") from exc
 
 
 def dumps_metadata(meta: dict) -> str:
@@ -175,15 +176,15 @@ def read_metadata_props(props: dict, source) -> dict:
     """Parse and check the embedded metadata of a model (``ValueError`` if absent or foreign)."""
     raw = props.get(META_KEY)
     if raw is None:
-        raise ValueError(f"{source} is not an aoaswarm DCAG model (no '{META_KEY}' metadata)")
+        raise InputError(f"{source} is not an aoaswarm DCAG model (no '{META_KEY}' metadata)")
     try:
         meta = json.loads(raw)
     except json.JSONDecodeError as exc:
-        raise ValueError(f"{source}: corrupt model metadata: {exc}") from exc
+        raise InputError(f"{source}: corrupt model metadata: {exc}") from exc
     if meta.get("kind") != KIND:
-        raise ValueError(f"{source} is not an aoaswarm DCAG model (kind {meta.get('kind')!r})")
+        raise InputError(f"{source} is not an aoaswarm DCAG model (kind {meta.get('kind')!r})")
     if meta.get("format") != FORMAT_VERSION:
-        raise ValueError(
+        raise InputError(
             f"{source}: model format {meta.get('format')!r} is not supported "
             f"(this version reads {FORMAT_VERSION})"
         )

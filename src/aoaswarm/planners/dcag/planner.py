@@ -159,6 +159,7 @@ class DCAGPlanner(Planner):
         self._dirs: np.ndarray | None = None
         #: (B,) bool of the last decision: some agent had no candidate with a safe fallback
         self.last_unsafe: np.ndarray | None = None
+        self._set_fallback = None
 
     def __repr__(self) -> str:
         src = self._policy.source if self._policy is not None else f"bundled {self._kind}"
@@ -249,6 +250,8 @@ class DCAGPlanner(Planner):
             u = policy.decide_checked(lp, lh, le, cis_lh=eu, impl="numpy")
             if self.safety:
                 u = safety_filter(u, lp, lh, le, context, cis_headings=eu)
+        if active is not None and not active.all() and not isinstance(policy, SetPolicy):
+            u = self._fly_remaining(u, lp, lh, le, active, context)
         if self.safety:
             u = self._fallback(u, lp, lh, le, view, context)
         if active is not None:  # a lost UAV keeps its last heading (the engine freezes it)
@@ -279,6 +282,24 @@ class DCAGPlanner(Planner):
             u, lp, lh, le, context, cov=cov, forecast=fc, directions=self._dirs
         )
         return out
+
+    def _fly_remaining(self, u, lp, lh, le, active, context):
+        """Runs that lost a UAV: a fixed-size network cannot leave it out, so the bundled
+        size-independent model flies them (the default and ``model=auto``); with a model
+        given explicitly they keep its decisions (the lost UAV seen frozen)."""
+        if not (self._default or self.auto) or bundled_set_path() is None:
+            return u
+        if self._set_fallback is None:
+            self._set_fallback = SetPolicy.load(bundled_set_path(), threads=self.threads)
+        runs = np.flatnonzero(~active.all(axis=1))
+        sub = (lp[runs], lh[runs], le[runs])
+        heard = np.broadcast_to(active[runs, None, :], sub[0].shape[:3])
+        v = self._set_fallback.decide_checked(*sub, heard)
+        if self.safety:
+            v = safety_filter(v, *sub, context)
+        u = u.copy()
+        u[runs] = v
+        return u
 
 
 def local_view(view: SwarmView):

@@ -166,6 +166,29 @@ class PolicySpec:
         except (KeyError, TypeError) as exc:
             raise InputError(f"invalid policy spec {d!r}: {exc}") from exc
 
+    def envelope_mismatch(self, n_uavs: int, context) -> list[str]:
+        """Differences of the spec's own fields from a swarm/context (empty = ok).
+
+        Only M, u_max, R_l, R_h, c_l, v0 T and n_headings: the full check of everything the
+        labels depend on is :meth:`~.policy.DCAGPolicy.mismatch` (:mod:`.envelope`).
+        """
+        c = context.constraints
+        want = {
+            "n_uavs": (self.n_uavs, n_uavs),
+            "u_max": (self.u_max, c.u_max),
+            "r_low": (self.r_low, c.r_low),
+            "r_high": (self.r_high, c.r_high),
+            "c_low": (self.c_low, c.c_low),
+            "step (speed*dt)": (self.step, context.speed * context.dt),
+        }
+        if self.head == "classes":
+            want["n_headings"] = (self.n_headings, context.n_headings)
+        out = []
+        for name, (model_val, swarm_val) in want.items():
+            if not np.isclose(model_val, swarm_val, rtol=1e-9, atol=0.0):
+                out.append(f"{name}: model {model_val:g}, swarm {swarm_val:g}")
+        return out
+
 
 def dumps_metadata(meta: dict) -> str:
     """Canonical JSON of model metadata (sorted keys)."""

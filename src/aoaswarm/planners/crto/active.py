@@ -8,8 +8,6 @@ runs batched); a lost UAV keeps its last heading (the simulator freezes it anywa
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 
@@ -17,7 +15,7 @@ def sub_forecast(forecast, runs, keep):
     """A wind forecast restricted to ``runs`` and the UAVs ``keep`` (``None`` stays ``None``)."""
     if forecast is None:
         return None
-    return dataclasses.replace(forecast, drift=np.asarray(forecast.drift)[np.ix_(runs, keep)])
+    return forecast.rows(runs).uavs(keep)
 
 
 def plan_active(view, active, solve) -> tuple[np.ndarray, int, np.ndarray]:

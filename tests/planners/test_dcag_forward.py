@@ -10,7 +10,12 @@ from aoaswarm.planners.dcag.forward import CompiledForward
 from aoaswarm.planners.dcag.policy import DCAGPolicy
 from aoaswarm.sim import preset, run_simulation
 
-MODELS = sorted(Path(forward.__file__).parents[2].joinpath("models").glob("dcag*.onnx"))
+# the per-M (fixed-size) models; dcag_set.onnx is the size-independent kind (setpolicy.py)
+MODELS = sorted(
+    p
+    for p in Path(forward.__file__).parents[2].joinpath("models").glob("dcag*.onnx")
+    if p.stem != "dcag_set"
+)
 
 
 def numpy_reference(cf: CompiledForward, x):

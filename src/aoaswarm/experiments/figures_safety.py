@@ -14,6 +14,8 @@ training and held-out deviation from the model metadata.
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .figures_base import Record, claim
@@ -78,16 +80,25 @@ def safety_summary(result) -> tuple[dict, str]:
 
 
 def _dcag_options(run, m: int):
+    """Options and notes of the DCAG model flown at ``m`` UAVs.
+
+    The per-M network where one is bundled (as the closed-loop figures fly it); otherwise
+    ``model=auto``, which picks the bundled size-independent policy when the run's envelope
+    is its own (or trains one for the envelope), and the note names the file that flew.
+    """
+    from ..learning import bundled_model_path
+    from ..planners.dcag import DCAGPlanner
     from .figures_learning import dcag_model
 
-    try:
-        from ..learning import bundled_model_path
-    except ImportError:  # pragma: no cover - moved by a later refactor
-        bundled_model_path = None
-    if m in (2, 3) or (bundled_model_path is not None and bundled_model_path(m) is not None):
+    if bundled_model_path(m) is not None:
         opts, _, notes = dcag_model(run, m)
         return opts, notes
-    return None, [f"DCAG M = {m}: no bundled model for this size on this version; not flown."]
+    pl = DCAGPlanner("auto", progress=run.progress)
+    pl.reset(batch=1, n_uavs=m, context=run.scenario("paper-3uav").planning_context())
+    path = Path(pl.policy.source)
+    return {"model": str(path)}, [
+        f"DCAG M = {m}: no per-M network; flying {path.name} (model=auto, {pl.origin})."
+    ]
 
 
 def safety(run) -> list[Record]:
@@ -214,8 +225,6 @@ def model_envelope(path, n_uavs: int, context) -> dict:
 
 
 def generality(run) -> list[Record]:
-    from pathlib import Path
-
     rows, notes = [], []
     for label, (name, upd) in SCENARIOS.items():
         if label.startswith("wind"):

@@ -8,6 +8,9 @@ choice"):
   :math:`(\frac1B\sum_b \operatorname{tr} J_{acc,b}^{-1})^{1/2}` along the true paths
   (``ratio`` their quotient; the RMSE of ``B`` runs of an efficient estimator has a
   relative standard error of about :math:`1/\sqrt{2B}`), and the same at step 50;
+- ``estimator_bound_50_m`` / ``estimator_final_bound_m``: the bound the estimator flown can
+  reach (without the variance term for the mean-bearing estimators, DESIGN section 4;
+  :func:`~aoaswarm.sim.bound.estimator_bound`), ``estimator_variance_term`` which one;
 - ``diverged``: fraction of runs whose final error exceeds ``diverged_m`` (1 km, some
   2000 final bounds) and ``max_error_m``: the largest error of any run and step;
 - ``anees``: run-averaged position NEES averaged over steps 10..K (2 for a consistent
@@ -33,6 +36,7 @@ import time
 import numpy as np
 
 from ..errors import InputError
+from .bound import estimator_bound
 
 #: estimator name -> scenario updates
 ESTIMATORS: dict[str, dict] = {
@@ -54,6 +58,7 @@ def evaluate(result, *, diverged_m: float = 1000.0, skip: int = 10) -> dict:
     e = result.estimates[..., :2] - result.emitter
     err = np.hypot(e[..., 0], e[..., 1])
     rmse, bound, nees = result.rmse, result.crlb_bound, result.nees
+    own, own_vt = estimator_bound(result)
     k50 = min(49, rmse.size - 1)
     return {
         "final_rmse_m": float(rmse[-1]),
@@ -61,6 +66,9 @@ def evaluate(result, *, diverged_m: float = 1000.0, skip: int = 10) -> dict:
         "ratio": float(rmse[-1] / bound[-1]),
         "rmse_50_m": float(rmse[k50]),
         "bound_50_m": float(bound[k50]),
+        "estimator_bound_50_m": float(own[k50]),
+        "estimator_final_bound_m": float(own[-1]),
+        "estimator_variance_term": bool(own_vt),
         "diverged": float(np.mean(err[:, -1] > diverged_m)),
         "max_error_m": float(err.max()),
         "anees": float(np.mean(nees[min(skip, nees.size - 1) :])),

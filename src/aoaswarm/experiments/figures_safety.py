@@ -197,8 +197,14 @@ def safety(run) -> list[Record]:
 def model_envelope(path, n_uavs: int, context) -> dict:
     """What a DCAG model file says about itself and whether ``context`` is inside it."""
     from ..learning.export import load_weights
+    from ..planners.dcag.setpolicy import SET_KIND
 
-    _, spec, meta = load_weights(path)
+    try:
+        _, spec, meta = load_weights(path)
+    except ValueError as exc:
+        if SET_KIND not in str(exc):
+            raise
+        return _set_model_envelope(path, n_uavs, context)
     mismatch = list(spec.envelope_mismatch(n_uavs, context))
     tr = meta.get("training") or {}
     return {
@@ -221,6 +227,31 @@ def model_envelope(path, n_uavs: int, context) -> dict:
         "optimizer": tr.get("optimizer"),
         "generation": tr.get("generation"),
         "test_deg": tr.get("test_deg"),
+    }
+
+
+def _set_model_envelope(path, n_uavs: int, context) -> dict:
+    """:func:`model_envelope` of a size-independent (deep-sets) model: its recorded envelope
+    against the one of ``context``'s labels, and its held-out deviation at ``n_uavs``."""
+    from ..planners.dcag.envelope import Envelope
+    from ..planners.dcag.setpolicy import SetPolicy
+
+    pol = SetPolicy.load(path)
+    meta = pol.metadata
+    held = (meta.get("held_out_deg") or {}).get(str(n_uavs))
+    sizes = meta.get("train_sizes") or []
+    return {
+        "model": str(getattr(path, "name", path)),
+        "mode": "size-independent",
+        "head": "classes",
+        "hidden": [*pol.spec.encoder, *pol.spec.head],
+        "trained_uavs": f"{min(sizes)}..{max(sizes)}" if sizes else "",
+        "envelope": meta.get("envelope"),
+        "envelope_source": "metadata 'envelope'",
+        "mismatch": list(pol.mismatch(Envelope.from_context(n_uavs, context))),
+        "optimizer": "adam",
+        "generation": (meta.get("training") or {}).get("epochs"),
+        "test_deg": [held] if held is not None else None,
     }
 
 

@@ -266,15 +266,15 @@ def _cmaes(spec, weights, feats, tgt, variant, generations, seed, report=None, e
     import cma
 
     from ..learning.base import population_forward
+    from ..learning.train import _PrivateGlobalRNG
 
     sizes = spec.layer_sizes
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(2,)))
     rows = np.sort(rng.permutation(feats.shape[0])[: variant.fitness_rows])
     f, t = feats[rows], tgt[rows]
     es = []
-    outer = np.random.get_state()  # noqa: NPY002  (cma draws from the global generator)
-    try:
-        np.random.seed(seed % (2**32))  # noqa: NPY002
+    # cma seeds (from opts["seed"]) and draws from numpy's global generator: keep it private
+    with _PrivateGlobalRNG().active():
         for a in range(spec.n_uavs):
             opts = {"seed": seed * 1009 + a + 1, "verbose": -9, "CMA_diagonal": True}
             if variant.popsize:
@@ -294,8 +294,6 @@ def _cmaes(spec, weights, feats, tgt, variant, generations, seed, report=None, e
                 report(g, w)
         for a in range(spec.n_uavs):
             weights = weights.with_flat(a, es[a].mean)
-    finally:
-        np.random.set_state(outer)  # noqa: NPY002
     return weights
 
 

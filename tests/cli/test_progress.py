@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import io
+import json
 import time
 
 from aoaswarm import _progress
-from aoaswarm.cli.main import build_parser
+from aoaswarm.cli.main import build_parser, main
 
 
 class _Tty(io.StringIO):
@@ -45,8 +46,32 @@ def test_terminal_keeps_tqdm_default_rate(monkeypatch):
     assert _redraws(tty.getvalue()) >= 3
 
 
-def test_every_long_command_has_quiet():
+#: commands without progress output (they write nothing to stderr on success, tested below)
+SILENT = {
+    "crlb": ["--sensors", "0,0", "1000,0", "--emitter", "500,5000"],
+    "geometry": ["--ranges", "1000,2000,3000"],
+    "map": ["--sensors", "0,0", "1000,0", "--resolution", "8"],
+    "locate": ["--sensors", "0,0", "1000,0", "--bearings", "1.0,2.0"],
+}
+
+
+def test_every_command_with_progress_has_quiet():
     sub = build_parser()._subparsers._group_actions[0].choices
-    for name in ("simulate", "dataset", "train", "reproduce", "demo"):
+    for name in sub:
         opts = {o for a in sub[name]._actions for o in a.option_strings}
-        assert "--quiet" in opts, name
+        assert "--quiet" in opts or name in SILENT, name
+
+
+def test_commands_without_quiet_write_nothing_to_stderr(tmp_path, capsys):
+    for name, argv in SILENT.items():
+        extra = ["--out", str(tmp_path / "m.png")] if name == "map" else []
+        assert main([name, *argv, *extra]) == 0, name
+        assert capsys.readouterr().err == "", name
+
+
+def test_bench_quiet_silences_the_progress_lines(capsys):
+    assert main(["bench", "estimators", "--quick", "--json"]) == 0
+    assert "bench estimators" in capsys.readouterr().err
+    assert main(["bench", "estimators", "--quick", "--json", "--quiet"]) == 0
+    cap = capsys.readouterr()
+    assert cap.err == "" and "estimators" in json.loads(cap.out)

@@ -25,6 +25,7 @@ KEYS = {
     "decision_time_s",
     "results",
     "safety",
+    "outliers",
 }
 SAFETY_KEYS = {
     "min_pair_distance_m",
@@ -69,6 +70,8 @@ def test_json_object_and_files(tmp_path, capsys):
     np.testing.assert_allclose(np.rad2deg(res.subtended), obj["subtended_deg"])
     assert res.seed == 3
     assert set(obj["safety"]) == SAFETY_KEYS
+    assert obj["outliers"] == res.summary()["outliers"]  # the NIS is in the file
+    assert obj["outliers"]["inconsistent_uavs"] == [] and len(obj["outliers"]["uavs"]) == 3
     assert set(obj["safety"]["counts"]) == {"collision", "range_low", "range_high", "comms"}
     want = res.safety.summary()
     assert obj["safety"]["counts"] == want["counts"]

@@ -34,6 +34,7 @@ def register(subparsers) -> None:
         help="also draw the scaling tables (bench scaling, fisher) as log-log plots (PNG/PDF/SVG)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object")
+    p.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
     p.set_defaults(func=run)
 
 
@@ -55,7 +56,8 @@ def run(args) -> int:
         parse_uavs(args.uavs)  # fail before any benchmark runs
     results = {}
     for name in names:
-        sys.stderr.write(f"bench {name}{' (quick)' if args.quick else ''} ...\n")
+        if not args.quiet:
+            sys.stderr.write(f"bench {name}{' (quick)' if args.quick else ''} ...\n")
         options = {"uavs": args.uavs} if args.uavs else None
         results.update(run_benchmarks([name], quick=args.quick, options=options))
     if args.plot:

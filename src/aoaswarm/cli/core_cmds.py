@@ -148,13 +148,17 @@ def singular_why(sensors, emitter) -> str:
     )
 
 
+#: shortest range [m] --ranges accepts (r^4 of the noise model stays a normal float)
+MIN_RANGE_M = 1e-3
+
+
 def run_geometry(args) -> int:
     from ..core import geometry
 
     ranges = parse_floats(args.ranges, option="--ranges")
-    if np.any(ranges <= 0) or np.any(ranges > MAX_COORDINATE_M):
+    if np.any(ranges < MIN_RANGE_M) or np.any(ranges > MAX_COORDINATE_M):
         raise UsageError(
-            f"--ranges: must be positive and at most {MAX_COORDINATE_M:g} [m], got {args.ranges!r}"
+            f"--ranges: must be in [{MIN_RANGE_M:g}, {MAX_COORDINATE_M:g}] [m], got {args.ranges!r}"
         )
     res = geometry.optimal_angles(
         ranges, noise_from_args(args), variance_term=not args.no_variance_term

@@ -123,6 +123,9 @@ def run(args) -> int:
         sys.stdout.write(sc.to_toml())
         return 0
     options = _pairs(args.planner_option, option="--planner-option")
+    from ..sim.results import check_memory
+
+    check_memory(sc, sc.runs)  # the merged results of a chunked run too
     out = Path(args.out)
     results = out / "results.nc"
     chunked = chunked or (out / "chunks").exists()
@@ -197,6 +200,8 @@ def _report(res, results) -> None:
         f"decision time {res.decision_time_s:.3g} s per swarm decision",
         f"constraint violations: {res.violations.count} decisions",
         res.safety.line(),
-        f"results: {results}",
     ]
+    if res.outliers is not None:
+        lines.append(res.outliers.sentence())
+    lines.append(f"results: {results}")
     sys.stdout.write("\n".join(lines) + "\n")

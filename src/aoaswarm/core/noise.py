@@ -12,11 +12,20 @@ which is the second FIM term of DESIGN section 4 (``h = 2 / r**2`` for ``r > r0`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
 from ._validate import positive_scalar
+
+#: accepted per-sample bearing standard deviation [rad]: below a microradian no sensor
+#: resolves, and the float64 information (1/sigma^2 r^2) of km ranges loses its dynamic
+#: range; above pi a bearing carries no direction
+STD_RANGE = (1e-6, math.pi)
+#: accepted ``r0`` [m] of the range-dependent model (``beta = a / (snr0 r0^2)`` stays normal)
+R0_RANGE = (1e-3, 1e9)
 
 
 class NoiseModel:
@@ -92,6 +101,17 @@ class RangeDependentNoise(NoiseModel):
     def __post_init__(self):
         for name in ("a", "snr0", "r0"):
             object.__setattr__(self, name, positive_scalar(name, getattr(self, name)))
+        std = math.sqrt(self.a / self.snr0)
+        if not STD_RANGE[0] <= std <= STD_RANGE[1]:
+            raise InputError(
+                f"`a` = {self.a:g} with snr0 = {self.snr0:g} gives the bearing standard "
+                f"deviation sqrt(a / snr0) = {std:.3g} rad; it must be in "
+                f"[{STD_RANGE[0]:g}, {STD_RANGE[1]:.4g}] rad"
+            )
+        if not R0_RANGE[0] <= self.r0 <= R0_RANGE[1]:
+            raise InputError(
+                f"`r0` must be in [{R0_RANGE[0]:g}, {R0_RANGE[1]:g}] m, got {self.r0:g}"
+            )
 
     @property
     def beta(self) -> float:
@@ -178,7 +198,11 @@ class ConstantNoise(NoiseModel):
     sigma: float = 0.01
 
     def __post_init__(self):
-        object.__setattr__(self, "sigma", positive_scalar("sigma", self.sigma))
+        object.__setattr__(self, "sigma", positive_scalar("sigma", self.sigma, unit="rad"))
+        if not STD_RANGE[0] <= self.sigma <= STD_RANGE[1]:
+            raise InputError(
+                f"`sigma` must be in [{STD_RANGE[0]:g}, {STD_RANGE[1]:.4g}] rad, got {self.sigma:g}"
+            )
 
     def variance(self, r):
         r = np.asarray(r, dtype=np.float64)

@@ -64,7 +64,7 @@ from .comms import CommandLink, CommsModel, CommsState, Message
 from .estimation import LoopEstimator
 from .faults import FaultState
 from .motion import MotionState, motion_step
-from .results import SimulationResult, Violations, information_of
+from .results import SimulationResult, Violations, check_memory, information_of
 from .scenario import Scenario
 from .streams import RunStreams, planner_rngs
 
@@ -140,6 +140,7 @@ def simulate_runs(
     seed = scenario.seed if seed is None else int(seed)
     if seed != scenario.seed:
         scenario = scenario.with_updates(seed=seed)
+    check_memory(scenario, run_idx.size)  # a run that cannot fit says so before it starts
     pl, scenario = resolve_planner(planner, scenario, planner_options)
     return _Loop(scenario, pl, run_idx, seed).run(progress)
 
@@ -379,6 +380,7 @@ class _Loop:
         out_emit = np.empty((B, K + 1, 2))
         out_ctr = np.empty((B, K + 1))
         out_local = np.empty((B, K + 1, M, dim)) if self.distributed else None
+        out_nis = np.empty((B, K + 1, M))  # bearing NIS (estimators.consistency)
         v_turn = np.zeros((B, K, M))
         v_range = np.zeros((B, K, M))
         v_true = np.zeros((B, K, M))
@@ -433,6 +435,7 @@ class _Loop:
                 if out_local is not None:
                     out_local[:, t] = x_loc
                 out_ctr[:, t] = bound.add(self._truth_info(pos, emitter))
+                out_nis[:, t] = est.nis.reshape(B, M, M)[:, lead] if self.distributed else est.nis
                 done = t
                 if bar is not None:
                     bar.update(1)
@@ -526,6 +529,7 @@ class _Loop:
             interrupted=interrupted,
             local_estimates=None if out_local is None else out_local[:, :n],
             active=None if not sc.faults.lost else np.repeat(sc.faults.active(n, M)[None], B, 0),
+            nis=out_nis[:, :n],
         )
 
 

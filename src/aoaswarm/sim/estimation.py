@@ -144,11 +144,15 @@ class LoopEstimator:
         self.steps_hint = scenario.steps + 1
         self.x: np.ndarray | None = None
         self.P: np.ndarray | None = None
+        #: ``(n, M)`` NIS of the last step's bearings against the estimate before them
+        #: (:func:`aoaswarm.estimators.consistency.bearing_nis`; NaN: not tested, e.g. t = 0)
+        self.nis: np.ndarray | None = None
 
     # -- public ------------------------------------------------------------------------
     def start(self, sensors, bearings, mask=None, scatter=None):
         """First step: returns ``(x (n, dim), P (n, dim, dim))``."""
         scatter = scatter if self.uses_scatter else None
+        self.nis = np.full(np.shape(bearings), np.nan)
         if self.kind in _RECURSIVE:
             return self._ekf_start(sensors, bearings, mask, scatter)
         return self._batch(sensors, bearings, mask, scatter)
@@ -158,10 +162,17 @@ class LoopEstimator:
         scatter = scatter if self.uses_scatter else None
         if self.kind in _RECURSIVE:
             st = self._ekf.predict(self._state, self.dt)
+            self._innovations(st.x, st.P, sensors, bearings, mask)
             st = self._filter_update(st, sensors, bearings, mask, scatter)
             self._set(st)
             return self.x, self.P
+        self._innovations(self.x, self.P, sensors, bearings, mask)
         return self._batch(sensors, bearings, mask, scatter)
+
+    def _innovations(self, x, P, sensors, bearings, mask):
+        from ..estimators.consistency import bearing_nis
+
+        self.nis = bearing_nis(x, P, sensors, bearings, self.noise, samples=self.samples, mask=mask)
 
     # -- EKF ---------------------------------------------------------------------------
     def _filter_update(self, st, sensors, bearings, mask, scatter):

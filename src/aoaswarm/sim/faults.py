@@ -23,8 +23,10 @@ UAV numbers are 1-based, as users say them; steps are times ``t = 0..K`` of the 
   mean bearing :math:`\bar z_i \to \mathrm{wrap}(\bar z_i + b)`; ``kind = "stuck"`` repeats
   the mean bearing it measured at ``t = step`` for ever (its sample scatter is 0). The
   estimators are not told: this measures their robustness to outlier bearings. They are
-  **not** robust (BENCHMARKS.md, "faults"): no estimator gates bearings against its estimate,
-  so a stuck sensor raises the EKF's RMSE ~20x and makes the batch ML diverge, silently.
+  **not** robust (BENCHMARKS.md, "faults"): they still use the faulty bearings, so a stuck
+  sensor raises the EKF's RMSE ~20-30x and makes the batch ML diverge. They say so: the
+  bearings' innovations are tested (:mod:`aoaswarm.estimators.consistency`) and
+  :attr:`SimulationResult.outliers` names the inconsistent UAV and the step of the flag.
 """
 
 from __future__ import annotations

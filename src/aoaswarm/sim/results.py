@@ -136,6 +136,10 @@ class SimulationResult:
     active : ndarray of bool, shape (B, K+1, M), optional
         False where a UAV is lost (faults); None: all active. Lost UAVs are left out of
         :attr:`safety`.
+    nis : ndarray, shape (B, K+1, M), optional
+        Normalized innovation squared of each UAV's bearing against the fusion node's
+        estimate before it (NaN: not tested); :attr:`outliers` flags inconsistent sensors
+        from it (:mod:`aoaswarm.estimators.consistency`).
     """
 
     scenario: Scenario
@@ -154,6 +158,7 @@ class SimulationResult:
     local_estimates: np.ndarray | None = None
     attrs: dict = field(default_factory=dict)
     active: np.ndarray | None = None
+    nis: np.ndarray | None = None
 
     # -- sizes -----------------------------------------------------------------------
     @property
@@ -233,8 +238,19 @@ class SimulationResult:
             self.positions, self.emitter, self.scenario.constraint_set(), active=self.active
         )
 
+    @cached_property
+    def outliers(self):
+        """Per-UAV bearing consistency from :attr:`nis`, a
+        :class:`~aoaswarm.estimators.consistency.ConsistencyReport`; None without NIS."""
+        if self.nis is None:
+            return None
+        from ..estimators.consistency import consistency_report
+
+        return consistency_report(self.nis, kind=self.scenario.estimator.kind)
+
     def summary(self, results_path=None) -> dict:
         """The ``aoaswarm simulate --json`` object (DESIGN section 10)."""
+        out = self.outliers
         return {
             "planner": self.planner,
             "runs": self.runs,
@@ -246,6 +262,7 @@ class SimulationResult:
             "decision_time_s": self.decision_time_s,
             "results": None if results_path is None else str(results_path),
             "safety": self.safety.summary(),
+            "outliers": None if out is None else out.summary(),
         }
 
     # -- files -----------------------------------------------------------------------
@@ -278,6 +295,8 @@ class SimulationResult:
             data["local_estimates"] = (("run", "step", "uav", "state"), self.local_estimates)
         if self.active is not None:
             data["active"] = (("run", "step", "uav"), self.active.astype(np.int8))
+        if self.nis is not None:
+            data["nis"] = (("run", "step", "uav"), self.nis)
         sf = self.safety  # for readers of the file; load_results recomputes it from the paths
         for name in ("min_pair_distance", "max_pair_distance", "min_range", "max_range"):
             data[f"safety_step_{name}"] = (("run", "step"), getattr(sf, f"step_{name}_m"))
@@ -343,6 +362,36 @@ class SimulationResult:
             local_estimates=le,
             attrs=json.loads(a.get("extra", "{}")),
             active=act,
+            nis=ds["nis"].values if "nis" in ds else None,
+        )
+
+
+def result_nbytes(scenario: Scenario, runs: int) -> int:
+    """Bytes of the per-run arrays of a :class:`SimulationResult` of ``runs`` runs (the
+    engine's working copies double it)."""
+    M, K1 = scenario.n_uavs, scenario.steps + 1
+    dim = 4 if scenario.filter_motion == "cv" else 2
+    per_step = 2 * M + M + dim + 4 + 2 + 1 + M  # positions, headings, estimate, cov, ...
+    per_step += M * dim if scenario.estimator.distributed else 0
+    per_step += 3 * M + M * (M - 1) // 2  # violations
+    return int(8 * runs * K1 * per_step)
+
+
+def check_memory(scenario: Scenario, runs: int) -> None:
+    """Refuse, naming ``runs``, a simulation whose results would not fit in this machine's
+    memory (twice :func:`result_nbytes` above 80 % of the physical memory)."""
+    import os
+
+    try:
+        total = os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return
+    need = 2 * result_nbytes(scenario, runs)
+    if need > 0.8 * total:
+        raise InputError(
+            f"runs: {runs} runs x {scenario.steps + 1} steps x {scenario.n_uavs} UAVs need "
+            f"~{need / 1e9:.3g} GB for the results, more than this machine's "
+            f"{total / 1e9:.3g} GB of memory allows; use fewer runs or steps"
         )
 
 
@@ -406,6 +455,7 @@ def merge_results(parts) -> SimulationResult:
     le = None
     if first.local_estimates is not None:
         le = cat(lambda p: p.local_estimates)
+    kw["nis"] = cat(lambda p: p.nis) if all(p.nis is not None for p in parts) else None
     if any(p.active is not None for p in parts):
         kw["active"] = cat(lambda p: _active_or_all(p))
     return replace(

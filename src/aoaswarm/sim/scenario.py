@@ -163,6 +163,11 @@ class NoiseConfig(_Config):
     )
     variance_term: bool = Field(default=True, description="CRLB bound with the variance term")
 
+    @model_validator(mode="after")
+    def _check(self):
+        self.build()  # the noise model's ranges (bearing std, r0), named by the loader
+        return self
+
     def build(self) -> NoiseModel:
         if self.model == "constant":
             return ConstantNoise(sigma=self.sigma)

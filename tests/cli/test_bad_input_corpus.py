@@ -22,11 +22,13 @@ from aoaswarm.cli.main import build_parser, main
 
 pytestmark = pytest.mark.slow
 
-#: generated cases per command (the issue asks for >= 300 in CI)
+#: generated cases per command that must reach the CLI (the issue asks for >= 300 in CI);
+#: the explicit settings below hold under any hypothesis profile (CI=true loads "ci", which
+#: does not change max_examples)
 N_CASES = 300
 
 SETTINGS = settings(
-    max_examples=N_CASES,
+    max_examples=N_CASES + N_CASES // 5,  # a few draws (known-option prefixes) are skipped
     deadline=None,
     derandomize=True,
     database=None,
@@ -234,7 +236,7 @@ def test_corpus_command_line(command, tmp_path):
         check_refused(argv, name)
 
     case()
-    assert len(calls) >= N_CASES * 0.9
+    assert len(calls) >= N_CASES, len(calls)
 
 
 # -- commands whose valid input would start long work: only surely-bad values ------------
@@ -280,6 +282,13 @@ LONG = {
                         "faults.lost=3",
                         "=",
                         "seed=1e400",
+                        # valid-looking numbers over a cap (the error names the field;
+                        # steps / runs over their caps: --steps / --runs, which win here)
+                        "noise.samples=10000000",
+                        "noise.a=1e-300",
+                        "noise.r0=1e-300",
+                        "swarm.dt=1e13",
+                        "comms.latency_steps=10000000",
                     ]
                 ),
             ),
@@ -352,12 +361,12 @@ def test_corpus_long_commands(command, tmp_path):
         argv, name = _argv([a.replace("DIR", str(d)) for a in base], opt, value)
         calls.append(argv)
         names = (name, "--set", "missing.parquet") if command in ("simulate", "train") else (name,)
-        if opt == "--set" and value:
-            names = (*names, value.split("=")[0] or "--set")
+        if opt == "--set" and value and value.split("=")[0] and "=" in value:
+            names = (value.split("=")[0],)  # the field, not --set
         check_refused(argv, *names)
 
     case()
-    assert len(calls) >= N_CASES * 0.9
+    assert len(calls) >= N_CASES, len(calls)
 
 
 # -- TOML scenarios ----------------------------------------------------------------------
@@ -482,4 +491,4 @@ def test_corpus_toml_scenarios(tmp_path):
         assert "bad.toml" in err
 
     case()
-    assert len(calls) >= N_CASES * 0.9
+    assert len(calls) >= N_CASES, len(calls)

@@ -72,3 +72,18 @@ def test_noise_models_refuse_unphysical_standard_deviations():
     ConstantNoise(sigma=math.pi)
     with pytest.raises(InputError, match="`sigma`"):
         ConstantNoise(sigma=4.0)
+
+
+@pytest.mark.parametrize(
+    ("field", "value", "unit"),
+    [
+        ("swarm.speed", "-1", "[m/s]"),
+        ("swarm.u_max_deg", "200", "[deg]"),
+        ("constraints.r_low", "-5", "[m]"),
+        ("constraints.c_high", "-1", "[m]"),
+    ],
+)
+def test_scenario_range_errors_carry_the_unit(field, value, unit, tmp_path):
+    code, _, err = _run([*SIM, "--set", f"{field}={value}", "--out", str(tmp_path)])
+    assert code == 2 and err.count("\n") == 1
+    assert f"{field}: " in err and unit in err, err

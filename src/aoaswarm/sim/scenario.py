@@ -177,11 +177,14 @@ class NoiseConfig(_Config):
 class ConstraintsConfig(_Config):
     """Constraints (eqs. 40-43) [m]; the turn limit is ``swarm.u_max_deg``."""
 
-    r_low: float = Field(default=1000.0, ge=0)
-    r_high: float = Field(default=20000.0, gt=0, allow_inf_nan=True)  # inf: no limit
-    c_low: float = Field(default=200.0, ge=0)
+    r_low: float = Field(default=1000.0, ge=0, description="R_l [m] (paper)")
+    r_high: float = Field(default=20000.0, gt=0, allow_inf_nan=True, description="R_h [m]")
+    c_low: float = Field(default=200.0, ge=0, description="c_l [m] (paper)")
     c_high: float = Field(
-        default=20000.0, gt=0, allow_inf_nan=True, description="(ours; the paper gives none)"
+        default=20000.0,
+        gt=0,
+        allow_inf_nan=True,
+        description="c_h [m] (ours; the paper gives none)",
     )  # inf: no limit
 
     @model_validator(mode="after")
@@ -396,6 +399,22 @@ def _loc_text(loc) -> str:
     return out
 
 
+def _unit_of(loc) -> str:
+    """`` [unit]`` of the field at ``loc`` from its description (``"v0 [m/s] (paper)"``)."""
+    cls, info = Scenario, None
+    for part in loc:
+        if isinstance(part, int):
+            continue
+        fields = getattr(cls, "model_fields", None)
+        if not isinstance(fields, dict) or part not in fields:
+            return ""
+        info = fields[part]
+        cls = info.annotation
+    desc = (info.description or "") if info is not None else ""
+    i, j = desc.find("["), desc.find("]")
+    return f" {desc[i : j + 1]}" if 0 <= i < j else ""
+
+
 def _format_error(exc: ValidationError, source: str | None) -> str:
     """One line: ``source: field.path: message (got value)``."""
     errs = exc.errors()
@@ -413,7 +432,7 @@ def _format_error(exc: ValidationError, source: str | None) -> str:
             msg = "unknown field"
         got = e.get("input")
         shown = "" if isinstance(got, dict) or e["type"] == "missing" else f" (got {got!r:.60})"
-        text = f"{loc or 'scenario'}: {msg}{shown}"
+        text = f"{loc or 'scenario'}: {msg}{_unit_of(e['loc'])}{shown}"
     more = f" (and {len(errs) - 1} more)" if len(errs) > 1 else ""
     return f"{source or 'scenario'}: {text}{more}"
 

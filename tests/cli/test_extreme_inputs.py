@@ -35,7 +35,7 @@ def _run(argv):
     ("argv", "name"),
     [
         ([*CRLB, "--a", "1e-300"], "`a`"),
-        ([*CRLB, "--snr0", "1e12"], "`a`"),
+        ([*CRLB, "--a", "1e-12", "--snr0", "1e12"], "`a`"),
         ([*CRLB, "--r0", "1e-300"], "`r0`"),
         (["geometry", "--ranges", "1e-300,1000"], "--ranges"),
         ([*SIM, "--set", "noise.a=1e-300"], "noise.a"),
@@ -64,9 +64,9 @@ def test_tiny_steps_run_without_nan(sets, tmp_path):
 
 
 def test_noise_models_refuse_unphysical_standard_deviations():
-    RangeDependentNoise(a=1e-11, snr0=10.0)  # 1e-6 rad: the edge is accepted
-    with pytest.raises(InputError, match=r"`a` = 1e-13 .* 1e-07 rad"):
-        RangeDependentNoise(a=1e-13, snr0=10.0)
+    RangeDependentNoise(a=1e-17, snr0=10.0)  # 1e-9 rad: the edge is accepted
+    with pytest.raises(InputError, match=r"`a` = 1e-19 .* 1e-10 rad"):
+        RangeDependentNoise(a=1e-19, snr0=10.0)
     with pytest.raises(InputError, match="`r0`"):
         RangeDependentNoise(r0=1e10)
     ConstantNoise(sigma=math.pi)

@@ -134,3 +134,30 @@ def test_biased_estimators_are_not_flagged_and_say_why():
     assert consistency_report(nis, kind="ekf").flagged.all()
     with pytest.raises(InputError, match="nis"):
         consistency_report(nis[0])
+
+
+def test_ekf_state_nis_first_bearing_equals_bearing_nis_and_is_chi2_1():
+    from aoaswarm.estimators import EKF, PLKF
+
+    rng = np.random.default_rng(8)
+    B, N = 4000, 10
+    noise = ConstantNoise(sigma=0.02)
+    s = np.array([[-9000.0, -4000.0], [-9500.0, -5000.0], [-9000.0, -6000.0]])
+    L = np.array([[300.0, 0.0], [100.0, 200.0]])
+    P0 = L @ L.T
+    x0 = rng.standard_normal((B, 2)) @ L.T  # the truth is the origin: a consistent prior
+    d = -s
+    z = np.arctan2(d[:, 1], d[:, 0]) + 0.02 / np.sqrt(N) * rng.standard_normal((B, 3))
+    mask = np.ones((B, 3), bool)
+    mask[:7, 1] = False
+    ekf = EKF()
+    st = ekf.update(ekf.initialize(x0, P0), s, z, noise, samples=N, mask=mask)
+    ref = bearing_nis(
+        x0, np.broadcast_to(P0, (B, 2, 2)), np.broadcast_to(s, (B, 3, 2)), z, noise, samples=N
+    )
+    np.testing.assert_allclose(st.nis[:, 0], ref[:, 0], rtol=1e-9, atol=1e-15)
+    assert np.isnan(st.nis[:7, 1]).all() and np.isfinite(st.nis[7:]).all()
+    # sequential innovations of a consistent filter are each chi^2_1
+    tol = 4 * np.sqrt(2.0 / B) + 0.02
+    assert np.nanmean(st.nis, axis=0) == pytest.approx(np.ones(3), abs=tol)
+    assert PLKF().update(PLKF().initialize(x0, P0), s, z, noise, samples=N).nis.shape == (B, 3)

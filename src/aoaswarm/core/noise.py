@@ -20,10 +20,10 @@ import numpy as np
 from ..errors import InputError
 from ._validate import positive_scalar
 
-#: accepted per-sample bearing standard deviation [rad]: below a microradian no sensor
-#: resolves, and the float64 information (1/sigma^2 r^2) of km ranges loses its dynamic
-#: range; above pi a bearing carries no direction
-STD_RANGE = (1e-6, math.pi)
+#: accepted per-sample bearing standard deviation [rad]: no sensor resolves a nanoradian
+#: (1e-300 made the information inf and the filter start NaN); above pi a bearing carries
+#: no direction
+STD_RANGE = (1e-9, math.pi)
 #: accepted ``r0`` [m] of the range-dependent model (``beta = a / (snr0 r0^2)`` stays normal)
 R0_RANGE = (1e-3, 1e9)
 

@@ -59,15 +59,22 @@ FLAG_NOT_PD = 2
 
 @dataclass(frozen=True)
 class KalmanState(FilterState):
-    """:class:`~.base.FilterState` with per-run diagnostics.
+    r""":class:`~.base.FilterState` with per-run diagnostics.
 
     Attributes
     ----------
     flags : ndarray of int, shape (B,)
         Bit field accumulated over updates (:data:`FLAG_ON_SENSOR`, :data:`FLAG_NOT_PD`).
+    nis : ndarray, shape (B, M), optional
+        Normalized innovation squared :math:`\nu^2 / S` of each bearing of the last
+        :meth:`~_KalmanFilter.update` (sequential: bearing ``j`` against the state after
+        bearings ``0..j-1``; the first linearization of an iterated update); NaN where a
+        bearing was skipped. :math:`\chi^2_1` for a consistent filter and a working sensor
+        (:mod:`aoaswarm.estimators.consistency`). None before the first update.
     """
 
     flags: np.ndarray | None = None
+    nis: np.ndarray | None = None
 
 
 def _state_dim(motion: str) -> int:
@@ -193,9 +200,10 @@ class _KalmanFilter(RecursiveEstimator):
         xt = np.ascontiguousarray(x.T)
         Pt = np.ascontiguousarray(np.moveaxis(P, 0, -1))
         cz, sz = np.cos(z), np.sin(z)
+        nis = np.full((B, s.shape[1]), np.nan)
         for j in range(s.shape[1]):
             lin = partial(self._linearize, s=s[:, j], cz=cz[:, j], sz=sz[:, j], noise=noise, n=n)
-            xt, Pt, ok = self._scalar_update(xt, Pt, lin, m[:, j])
+            xt, Pt, ok = self._scalar_update(xt, Pt, lin, m[:, j], nis=nis[:, j])
             flags = flags | np.where(m[:, j] & ~ok, FLAG_ON_SENSOR, 0)
         if log_s is not None:
             for j in range(s.shape[1]):
@@ -211,20 +219,23 @@ class _KalmanFilter(RecursiveEstimator):
         x = np.ascontiguousarray(xt.T)
         P = np.ascontiguousarray(np.moveaxis(Pt, -1, 0))
         flags = flags | np.where(_not_pd(P), FLAG_NOT_PD, 0)
-        return KalmanState(x=x, P=P, flags=flags)
+        return KalmanState(x=x, P=P, flags=flags, nis=nis)
 
-    def _scalar_update(self, xt, Pt, linearize, m):
-        """One scalar update (``self._iterations`` linearizations), Joseph form.
+    def _scalar_update(self, xt, Pt, linearize, m, nis=None):
+        r"""One scalar update (``self._iterations`` linearizations), Joseph form.
 
         ``xt (n, B)``, ``Pt (n, n, B)``; ``linearize(x) -> h0, h1, nu, R, ok`` (position
-        Jacobian, innovation, variance, usable), ``m (B,)`` the rows to update.
+        Jacobian, innovation, variance, usable), ``m (B,)`` the rows to update; ``nis (B,)``
+        (optional, written in place): :math:`\nu^2/S` of the first linearization where used.
         """
         xp, xi = xt, xt
-        for _ in range(self._iterations):
+        for it in range(self._iterations):
             h0, h1, nu, R, ok = linearize(xi)
             use = m & ok
             pht = Pt[:, 0] * h0 + Pt[:, 1] * h1  # P H^T, (n, B)
             S = h0 * pht[0] + h1 * pht[1] + R
+            if nis is not None and it == 0:
+                nis[:] = np.where(use, nu * nu / S, np.nan)
             K = pht * (use / S)
             if xi is not xp:  # iterated EKF: innovation relinearized about xi
                 nu = nu - (h0 * (xp[0] - xi[0]) + h1 * (xp[1] - xi[1]))

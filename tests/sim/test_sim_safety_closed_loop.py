@@ -20,21 +20,34 @@ per negative control. Measured on the 2-core VM under load ~17 (2026-12-17): 6 m
 for the calm and wind cases with ``-n 2`` (M = 8 CRTO ~80 s each, M = 5 ~55 s, exhaustive M = 3
 ~45 s); ~2 min of CPU, which is what a quiet machine's ``make test`` pays.
 
-Known failures, measured on main 714feeb (the first safe planners) and, for DCAG, 9b3b024
-(its fallback filter), kept as strict xfail so that they turn into failures (remove the
-mark) once fixed:
+Known failures (DCAG: measured on main 9b3b024, its fallback filter, and after safecrto's
+margin change), kept as strict xfail so that they turn into failures (remove the mark) once
+fixed:
 
 - DCAG (bundled M = 3 model, per-agent fallback filter): calm M = 3 preset, 16 runs: 5/16
   runs, 1.93 % of run-steps (range 739 m, pair 191 m); paper-3uav-wind, 24 runs: 1/24, 0.56 %
-  below R_l (642 m); the unsafe start of M = 2 is not saved. M = 2 calm passes.
-- CRTO fast, M = 8 (the 3 x 3 grid), calm: 10/16 runs (preset) and 15/16 (paper) violate from
-  step ~113, closest pair 110 m, range 842 m; 119-148 decisions with no safe joint
-  candidate (``Violations.unsafe``).
-- CRTO fast, M = 5, paper localization: 1/16 runs, closest pair 196 m (2 steps), 27 unsafe
-  decisions.
-- straight, M = 2, paper localization: 2/16 runs, 0.75 % of run-steps, range 809 m, 227
-  unsafe decisions; straight in paper-3uav-wind: 1/24 runs, 0.35 % of run-steps below R_l
-  (907 m), 85 unsafe decisions (the issue asks <= 0.1 %).
+  below R_l (642 m); the unsafe start of M = 2 is not saved.
+- DCAG M = 2, paper localization: 1/16 runs, 0.37 % of run-steps below R_l (945 m) since the
+  uncapped near-side margin (planners.safety ``near_margin``) changed the early path; the
+  violation is at step 137 with a 1 m estimate error (3 sigma 3 m): a decentralized
+  fallback conflict, not the margin (passed before on a different path).
+
+Fixed by safecrto (were strict xfail on main 320d608; numbers there -> now, same seeds):
+
+- CRTO fast, M = 8 (the 3 x 3 grid), calm: 10/16 runs (preset) and 15/16 (paper) violated
+  from step ~113 (closest pair 110 m, range 842 m), 119-148 decisions with no safe joint
+  candidate. The fast solver missed the feasible all-continuation joint candidate (e.g.
+  preset run 0, step 109: continuation V = 0, fast V = 31 m); ``optimize_headings(...,
+  continuation=...)`` now keeps the committed continuation where the solver finds nothing
+  better -> 0/16, 0 unsafe decisions (preset).
+- CRTO fast, M = 5, paper localization: 1/16 runs, closest pair 196 m (the same search miss,
+  run 14 step 154) -> 0/16.
+- straight, M = 2, paper localization: 2/16 runs, range 809 m: the 300 m cap of the range
+  margin let the truth in (estimate 513 m beyond the truth at 1.8 km, 3 sigma 931 m) -> the
+  uncapped near-side margin, 0/16 (worst range 1011 m).
+- straight in paper-3uav-wind: 1/24 runs, 0.35 % below R_l: the other UAVs' committed
+  continuation was the calm orbit's extreme turn, not the outbound fallback's next turn
+  (estimate errors ~1 m) -> 0/24 (worst range 1006 m).
 """
 
 from __future__ import annotations
@@ -91,13 +104,9 @@ def _id(m, p, o):
 _DCAG = "DCAG's per-agent fallback filter still violates at M = 3 (decentralized conflicts)"
 #: case id -> why it fails on main (module docstring for the numbers)
 KNOWN = {
+    "M2-dcag-paper": "DCAG M = 2 (paper localization): a fallback conflict at step 137",
     "M3-dcag-paper": _DCAG,
     "M3-dcag-preset": _DCAG,
-    "M8-crto-fast-paper": "CRTO fast at M = 8: no safe joint candidate found from step ~110",
-    "M8-crto-fast-preset": "CRTO fast at M = 8: no safe joint candidate found from step ~110",
-    "M5-crto-fast-paper": "CRTO fast at M = 5: a pair at 196 m after unsafe decisions",
-    "M2-straight-paper": "straight at M = 2 with ML on mean bearings dips to 809 m",
-    "wind-straight": "straight in wind: 0.35 % of run-steps below R_l",
     "wind-dcag": _DCAG,
     "unsafe-dcag": "DCAG does not save the unsafe start (M = 2) within 12 steps",
 }

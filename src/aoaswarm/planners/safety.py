@@ -8,7 +8,11 @@ later (it is on the candidate grid, see below), so a safe move always exists. Th
 turns a candidate set into violation tables [m] of those paths: per UAV ``unary (B, M, n)``
 (range, eqs. 40-41) and per pair ``pair (B, P, n, n)`` (anti-collision and comms, eqs.
 42-43), both 0 where the fallback is safe; centralized planners need every UAV and every
-pair of the joint choice at 0 (pairs checked jointly).
+pair of the joint choice at 0 (pairs checked jointly). The planners also compare their
+choice with the *committed continuation* (every UAV flying on along the fallback it chose
+one step earlier) and keep it where it is better (CRTO's ``continuation``, straight's fixed
+choices of the others): that joint candidate was safe at the previous estimate, so a safe
+choice never depends on the solver finding it.
 
 **Calm air: the orbit.** The fallback keeps turning at :math:`u_{max} = \theta` in a
 direction :math:`s = \pm 1`: the extreme candidates (a turn of :math:`\pm\theta`) keep
@@ -62,18 +66,43 @@ checked over the rollout only: flying out, the fallback reaches :math:`R_h` only
 :math:`(R_h - R_l)/(v_0 + |\bar w|)` steps (> 150 s for the paper), long after the next
 decision has replaced it.
 
-**Estimate margin.** The range limits are held against :math:`\hat x` widened by
-:math:`m = \min(k\,\sigma_\ell, m_{cap})` along the line of sight :math:`\ell`,
-:math:`\sigma_\ell^2 = \ell^T P \ell` from the estimator's covariance :math:`P`. Under
-the filter's Gaussian approximation the range error along :math:`\ell` is
-:math:`N(0, \sigma_\ell^2)`, so :math:`k = 3` leaves a one-sided 0.13 % per check. The cap
-:math:`m_{cap} = 300` m (:data:`MARGIN_CAP_M`) bounds the margin where the covariance is
-not yet informative: in the first steps from the paper's start (11 km, a 400 m baseline)
-:math:`3\sigma_\ell` is several km, an uncapped margin there makes *every* candidate
-infeasible against :math:`R_h` and would steer the swarm by least violation instead of the
-criterion; by the time a UAV is within 2 km of :math:`R_l`, :math:`3\sigma_\ell` is far
-below the cap (BENCHMARKS.md, "safe planners": median 6 m, 99 % 90 m in paper-3uav), so the
-cap never binds where the lower limit is at stake.
+**Estimate margin.** The range limits are held against :math:`\hat x` widened along the
+line of sight :math:`\ell` of each checked point, with :math:`\sigma_\ell^2 = \ell^T P \ell`
+from the estimator's covariance :math:`P`; under the filter's Gaussian approximation the
+range error along :math:`\ell` is :math:`N(0, \sigma_\ell^2)` and :math:`k = 3`
+(:data:`K_SIGMA`) leaves a one-sided 0.13 % per check.
+
+- *Toward* :math:`R_l` (the limit that keeps the aircraft out of the exclusion zone) the
+  margin is not capped. :math:`P` is the inverse information *at* :math:`\hat x`, and a
+  bearings-only fix is far from Gaussian when :math:`k\sigma_\ell` is comparable to the
+  range :math:`r` (the symmetric margin would then put the emitter on the sensor). A
+  hypothetical emitter :math:`x'` closer by :math:`m` along :math:`\ell` would have been
+  seen with more parallax: every bearing's information is :math:`\propto 1/d^2` and the
+  sensors are nearer to :math:`x'`, so its standard deviation along :math:`\ell` shrinks
+  with the range. Scaling the whole geometry by :math:`\lambda` scales :math:`\sigma` by
+  :math:`\lambda` (by :math:`\lambda^2` for a fixed far baseline); we use the linear law,
+  :math:`\sigma(x') \le \sigma_\ell\,(1 - m/r)`, which the tests check with the Fisher
+  information of random approach paths (2-5 UAVs, 1-80 steps of history, :math:`r - m \ge
+  2b` for a swarm of width :math:`b`: worst ratio 0.96; the squared law fails there, up to
+  1.8, where a long approach history is the baseline), and a bearing noise
+  :math:`\sigma_\theta(d)` that grows with range only helps. :math:`x'` is excluded at
+  :math:`k` sigma when :math:`m > k\sigma(x')`; the margin is the root of the equality,
+  :math:`m = k\sigma_\ell(1 - m/r)`, i.e.
+
+  .. math:: \frac1m = \frac1{k\sigma_\ell} + \frac1r
+
+  (:func:`near_margin`): :math:`m \approx k\sigma_\ell` once the estimate is good
+  (:math:`k\sigma_\ell \ll r`) and :math:`m < r` always, so early, uninformative
+  estimates keep the swarm away without making every candidate infeasible. A fixed cap
+  (300 m, the first safe planners) let the truth in: measured with the paper's
+  localization at M = 2, an estimate 513 m beyond the truth at 1.8 km with
+  :math:`3\sigma_\ell` = 931 m, and the true path then dipped to 809 m.
+- *Toward* :math:`R_h` the margin is :math:`\min(k\sigma_\ell, m_{cap})`,
+  :math:`m_{cap} = 300` m (:data:`MARGIN_CAP_M`): in the first steps from the paper's start
+  (11 km, a 400 m baseline) :math:`3\sigma_\ell` is several km, an uncapped far-side margin
+  would make every candidate infeasible against :math:`R_h` (20 km), and the far limit is
+  not where the aircraft are at risk (flying in, the true range shrinks). No usable
+  covariance (a singular first step): both margins are :math:`m_{cap}`.
 
 **Gust margin.** The gust displacement of eq. 44 summed over :math:`n` steps,
 :math:`G_n = \kappa T \sum_{j<n} \nu_j`, is Gaussian with variance
@@ -183,6 +212,32 @@ def estimate_margin(cov, los, *, k: float = K_SIGMA, cap: float = MARGIN_CAP_M) 
     return np.where(np.isfinite(m), np.minimum(m, cap), cap)
 
 
+def near_margin(sigma_m, rng, *, k: float = K_SIGMA) -> np.ndarray:
+    r"""Margin toward :math:`R_l`: the root of :math:`m = k\sigma(1 - m/r)`,
+    :math:`1/m = 1/(k\sigma) + 1/r` (module docstring).
+
+    ``sigma_m``: the standard deviation along the line of sight at the estimate; ``rng``: the
+    range of the estimate from the checked point. :math:`m \to k\sigma` for
+    :math:`k\sigma \ll r` and :math:`m < r` always.
+    """
+    ks = k * np.asarray(sigma_m, dtype=np.float64)
+    r = np.asarray(rng, dtype=np.float64)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        return np.where(np.isinf(ks), r, ks * r / (ks + r))
+
+
+def _range_margins(cov, los, est_margin):
+    """Margins ``(toward R_l, toward R_h)`` of the points at ``los`` from the estimate."""
+    if est_margin is not None:
+        return est_margin, est_margin
+    sig = estimate_margin(cov, los, k=1.0, cap=np.inf)
+    low = near_margin(sig, _norm(los))
+    if cov is not None:  # no usable covariance (a singular first step): the capped margin
+        bad = ~np.all(np.isfinite(np.asarray(cov)), axis=(-2, -1))
+        low = np.where(bad.reshape(bad.shape + (1,) * (low.ndim - 1)), MARGIN_CAP_M, low)
+    return low, estimate_margin(cov, los)
+
+
 # -- geometry helpers ---------------------------------------------------------------
 def _unit(a):
     return np.stack([np.cos(a), np.sin(a)], axis=-1)
@@ -226,6 +281,19 @@ def fallback_directions(positions, candidates, offsets, estimate, u_max) -> np.n
     s = np.where(cross > 0, -1.0, 1.0)
     extreme = np.abs(off) >= u_max * (1.0 - 1e-9)
     return np.where(extreme, np.sign(off), s)
+
+
+def outbound_turn(positions, headings, estimate, u_max, grid_step=None) -> np.ndarray:
+    """Next turn of the outbound fallback: toward the outward radial from ``estimate``,
+    clipped to ``u_max`` and rounded to ``grid_step`` (so that it is a candidate).
+
+    ``positions (..., 2)``, ``headings (...)``, ``estimate`` broadcastable to ``positions``.
+    """
+    d = np.asarray(positions, dtype=np.float64) - np.asarray(estimate, dtype=np.float64)
+    turn = np.clip(wrap_pi(np.arctan2(d[..., 1], d[..., 0]) - headings), -u_max, u_max)
+    if grid_step:
+        turn = np.round(turn / grid_step) * grid_step
+    return turn
 
 
 # -- the fallbacks ------------------------------------------------------------------
@@ -335,9 +403,9 @@ def fallbacks(
         phase = cand - s * (0.5 * np.pi - 0.5 * c.u_max)
         rel = centre - e[..., None, :]
         dc = _norm(rel)
-        m = estimate_margin(cov, rel) if est_margin is None else est_margin
+        ml, mh = _range_margins(cov, rel, est_margin)
         rmin = np.maximum(dc - rho, rho * np.cos(0.5 * c.u_max) - dc)
-        unary = np.maximum(c.r_low + m - rmin, 0.0) + np.maximum(dc + rho + m - c.r_high, 0.0)
+        unary = np.maximum(c.r_low + ml - rmin, 0.0) + np.maximum(dc + rho + mh - c.r_high, 0.0)
         return Fallbacks("orbit", unary, rho, centre=centre, turn=s, phase=phase)
     H = outbound_steps(c.u_max)
     grid = grid_step
@@ -359,27 +427,29 @@ def fallbacks(
     est = e[..., None, None, :]
     gm = forecast.margin(np.arange(1, H + 2, dtype=np.float64))  # (B, M, H+1)
     g4 = gm[:, :, None, :]
-    m = (
-        estimate_margin(cov, path[..., 1, :] - e[..., None, :])
-        if est_margin is None
-        else est_margin
-    )
+    ml, mh = _range_margins(cov, path[..., 1, :] - e[..., None, :], est_margin)
     seg = segment_distance(path[..., :-1, :], path[..., 1:, :], est)  # (B, M, n, H+1)
     vel = speed * dt * _unit(u_last) + forecast.drift[..., None, :]
     tail = ray_distance(path[..., -1, :], vel, e[..., None, :]) - g4[..., -1]
     rmin = np.minimum((seg - g4).min(axis=-1), tail)
     rmax = (_norm(path[..., 1:, :] - est) + g4).max(axis=-1)
-    unary = np.maximum(c.r_low + m - rmin, 0.0) + np.maximum(rmax + m - c.r_high, 0.0)
+    unary = np.maximum(c.r_low + ml - rmin, 0.0) + np.maximum(rmax + mh - c.r_high, 0.0)
     return Fallbacks("outbound", unary, rho, path=path, velocity=vel, margin=gm)
 
 
-def pair_table(fa: Fallbacks, ia, fb: Fallbacks, ib, constraints: Constraints) -> np.ndarray:
+def pair_table(
+    fa: Fallbacks, ia, fb: Fallbacks, ib, constraints: Constraints, *, impl: str = "numba"
+) -> np.ndarray:
     """Collision + comms violation [m] of UAVs ``fa[ia]`` with ``fb[ib]`` on their fallbacks.
 
     ``ia``, ``ib``: UAV indices ``(P,)`` into the two sets (the same set for a joint check).
     Returns ``(B, P, n_a, n_b)``: entry ``[b, q, s, t]`` for UAV ``ia[q]`` on its candidate
-    ``s`` and UAV ``ib[q]`` on ``t`` (module docstring: both fly their fallbacks).
+    ``s`` and UAV ``ib[q]`` on ``t`` (module docstring: both fly their fallbacks). ``impl``
+    (outbound fallbacks only): ``"numba"`` (:mod:`aoaswarm.planners._safety_kernel`) or the
+    ``"numpy"`` reference, equal in the tests.
     """
+    if impl not in ("numba", "numpy"):
+        raise ValueError(f"`impl` must be 'numba' or 'numpy', got {impl!r}")
     c = constraints
     ia, ib = np.asarray(ia), np.asarray(ib)
     if fa.kind == "orbit":
@@ -399,6 +469,19 @@ def pair_table(fa: Fallbacks, ia, fb: Fallbacks, ib, constraints: Constraints) -
         opp_min = np.sqrt(np.maximum(dist * dist - proj * proj, 0.0) + along * along)
         dmin = np.where(same, same_min, opp_min)
         dmax = dist + np.where(same, amp, 2.0 * rho)
+    elif impl == "numba":
+        from ._safety_kernel import outbound_pair_table
+
+        pm = np.sqrt(fa.margin[:, ia] ** 2 + fb.margin[:, ib] ** 2)
+        return outbound_pair_table(
+            fa.path[:, ia],
+            fb.path[:, ib],
+            fa.velocity[:, ia],
+            fb.velocity[:, ib],
+            pm,
+            c.c_low,
+            c.c_high,
+        )
     else:
         a = fa.path[:, ia, :, None] - fb.path[:, ib, None, :]  # (B, P, na, nb, H+2, 2)
         # independent gusts (and drift errors) of the two UAVs: margins add in quadrature
@@ -517,11 +600,7 @@ def rollout(
             if mode == "orbit":
                 u = u + s * u_max
             else:
-                d = p - est
-                turn = np.clip(wrap_pi(np.arctan2(d[..., 1], d[..., 0]) - u), -u_max, u_max)
-                if grid_step:
-                    turn = np.round(turn / grid_step) * grid_step
-                u = wrap_pi(u + turn)
+                u = wrap_pi(u + outbound_turn(p, u, est, u_max, grid_step))
         p = p + speed * dt * _unit(u) + dr
         out[..., j + 1, :] = p
     return out, u

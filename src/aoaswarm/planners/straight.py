@@ -130,9 +130,12 @@ class StraightLinePlanner(Planner):
             self._dir = _safety.fallback_directions(pos, u[..., None], np.zeros(1), est, c.u_max)[
                 ..., 0
             ]
-        # fixed choices: the continuation of each UAV's fallback until it chooses
-        fixed_u = wrap_pi(u + self._dir * c.u_max)
+        # fixed choices: the continuation of each UAV's fallback until it chooses (calm: the
+        # extreme turn of its orbit; wind: the outbound fallback's next turn, on the grid)
         fixed_off = self._dir * c.u_max
+        if fc is not None:
+            fixed_off = _safety.outbound_turn(pos, u, est, c.u_max, kw["grid_step"])
+        fixed_u = wrap_pi(u + fixed_off)
         grid_off = np.linspace(-c.u_max, c.u_max, n) if n > 1 else np.zeros(1)
         out = np.empty((B, M))
         unsafe = np.zeros(B, dtype=bool)

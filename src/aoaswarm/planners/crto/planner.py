@@ -28,7 +28,7 @@ from ...core._validate import as_float_array, positive_int, positive_scalar
 from ...errors import InputError
 from .. import safety as _safety
 from ..base import Planner, PlanningContext, SwarmView, parse_flag
-from .base import OBJECTIVES, SOLVERS, HeadingSolution, build_problem
+from .base import OBJECTIVES, SOLVERS, HeadingSolution, build_problem, lex_better
 from .evolutionary import solve_evolutionary
 from .exhaustive import MAX_JOINT, check_joint, solve_exhaustive
 from .fast import solve_fast
@@ -106,6 +106,7 @@ def optimize_headings(
     safety: bool = False,
     cov=None,
     forecast=None,
+    continuation=None,
 ) -> HeadingSolution:
     r"""Best next headings of every UAV (see the module docstring for the problem).
 
@@ -149,6 +150,13 @@ def optimize_headings(
         Estimate covariance for the safety margin (None: no estimate margin).
     forecast : WindForecast, optional
         Predicted wind (None: calm air, the orbit fallback).
+    continuation : array_like of int, shape (B, M), optional
+        Candidate indices of the fallbacks committed to at the previous decision, one step
+        on (:meth:`CRTOPlanner.continuation`). Every solver's choice is compared with it and
+        it is taken where it is lexicographically better (violation, then criterion): the
+        committed fallback was safe, so this keeps a safe choice whatever the solver finds
+        (recursive feasibility does not depend on the search; module docstring of
+        :mod:`aoaswarm.planners.safety`).
 
     With ``safety``, ``violation`` is that of the fallbacks against the limits tightened by
     :data:`~aoaswarm.planners.safety.SLACK_M` and ``feasible`` says that no UAV's or pair's
@@ -213,6 +221,13 @@ def optimize_headings(
         per_state += 8 * M * M * n * n * (_safety.outbound_steps(context.constraints.u_max) + 2)
     if cov is not None:
         cov = np.broadcast_to(np.asarray(cov, dtype=np.float64), (*batch, 2, 2)).reshape(B, 2, 2)
+    if continuation is not None:
+        continuation = np.asarray(continuation, dtype=np.int64)
+        if continuation.shape != (B, M) or continuation.min() < 0 or continuation.max() >= n:
+            raise InputError(
+                f"`continuation` must be indices in [0, {n}) of shape {(B, M)}, "
+                f"got shape {continuation.shape}"
+            )
     step = max(1, _TABLE_ELEMENTS // per_state)
     idx = np.zeros((B, M), dtype=np.int64)
     heads = np.zeros((B, M))
@@ -246,6 +261,11 @@ def optimize_headings(
         else:
             ix, n_eval = solve_fast(prob, rng=rng, **opts)
         v, f = prob.evaluate(ix)
+        if continuation is not None:  # the committed fallbacks, one step on
+            vc, fc = prob.evaluate(continuation[sl])
+            take = lex_better(vc, fc, v, f)
+            ix = np.where(take[:, None], continuation[sl], ix)
+            v, f = np.where(take, vc, v), np.where(take, fc, f)
         idx[sl], viol[sl], value[sl] = ix, v, f
         if safety:  # safe = every fallback keeps the limits, within the planning slack
             unsafe[sl] = prob.max_term(ix) > _safety.SLACK_M
@@ -326,6 +346,7 @@ class CRTOPlanner(Planner):
         self.variance_term = parse_flag("variance_term", variance_term)
         self.safety = parse_flag("safety", safety)
         self._wind = _safety.WindPredictor()
+        self._dir: np.ndarray | None = None  # (B, M) orbit direction of the committed fallbacks
         #: (B,) bool of the last decision: no joint choice had a safe fallback
         self.last_unsafe: np.ndarray | None = None
         for key in solver_options:
@@ -359,6 +380,7 @@ class CRTOPlanner(Planner):
         self._n_uavs = int(n_uavs)
         self._wall_s, self._states, self._calls = 0.0, 0, 0
         self._wind.reset(context, batch, n_uavs)
+        self._dir = None
         self.last_unsafe = None
         if self.solver == "exhaustive":
             n = self.n_headings or context.n_headings
@@ -375,6 +397,7 @@ class CRTOPlanner(Planner):
         rng: np.random.Generator | None = None,
         cov=None,
         forecast=None,
+        continuation=None,
     ) -> HeadingSolution:
         """:func:`optimize_headings` with this planner's settings."""
         return optimize_headings(
@@ -394,7 +417,42 @@ class CRTOPlanner(Planner):
             safety=self.safety,
             cov=cov,
             forecast=forecast,
+            continuation=continuation,
         )
+
+    def continuation(self, positions, headings, estimate, context, *, calm: bool):
+        r"""Candidate index ``(B, M)`` of each UAV's committed fallback one step on, or None.
+
+        Calm air: the orbit of direction :math:`s_i` committed at the previous decision
+        continues with the extreme candidate :math:`u_i + s_i u_{max}` (index ``n - 1`` or
+        0), whose orbit is the same circle (:mod:`aoaswarm.planners.safety`). Wind: the
+        outbound fallback's next turn from the current state, toward the outward radial
+        from the estimate, rounded to the grid (the first step of the candidate's own
+        outbound rollout, so the same path).
+        """
+        n = self.n_headings or context.n_headings
+        u = np.asarray(headings, dtype=np.float64)
+        if calm:
+            if self._dir is None or self._dir.shape != u.shape:
+                return None
+            return np.where(self._dir > 0, n - 1, 0).astype(np.int64)
+        if n < 2:
+            return None
+        um, grid = context.constraints.u_max, 2.0 * context.constraints.u_max / (n - 1)
+        e = np.asarray(estimate, dtype=np.float64)[..., None, :2]
+        turn = _safety.outbound_turn(positions, u, e, um, grid)
+        return np.clip(np.round((turn + um) / grid), 0, n - 1).astype(np.int64)
+
+    def _commit(self, positions, headings, index, estimate, context) -> None:
+        """Remember the orbit direction of each chosen candidate's fallback (calm air)."""
+        n = self.n_headings or context.n_headings
+        um = context.constraints.u_max
+        off = np.linspace(-um, um, n)[np.asarray(index)] if n > 1 else np.zeros(np.shape(index))
+        p = np.asarray(positions, dtype=np.float64)
+        e = np.broadcast_to(np.asarray(estimate, dtype=np.float64)[..., None, :2], p.shape)
+        self._dir = _safety.fallback_directions(
+            p, np.asarray(headings)[..., None], off[..., None], e, um
+        )[..., 0]
 
     def plan(self, view: SwarmView, context: PlanningContext, rng: np.random.Generator):
         """Next headings ``(B, M)`` for every run (see :func:`optimize_headings`)."""
@@ -406,10 +464,13 @@ class CRTOPlanner(Planner):
             bad = ~np.all(np.isfinite(info), axis=(-2, -1))
             if bad.any():
                 info = np.where(bad[..., None, None], 0.0, info)
-        cov = forecast = None
+        cov = forecast = cont = None
         if self.safety:
             cov = _safety.covariance_from_info(view.info)
             forecast = self._wind(view.positions, view.headings, view.step, context)
+            cont = self.continuation(
+                view.positions, view.headings, view.estimate, context, calm=forecast is None
+            )
         if view.active is not None and not np.all(view.active):  # fly the remaining swarm
             from .active import plan_active, sub_forecast
 
@@ -423,9 +484,11 @@ class CRTOPlanner(Planner):
                     rng=rng,
                     cov=None if cov is None else cov[runs],
                     forecast=sub_forecast(forecast, runs, keep),
+                    continuation=None if cont is None else cont[np.ix_(runs, keep)],
                 )
 
             u, states, feasible = plan_active(view, view.active, solve)
+            self._dir = None  # (the committed directions are not tracked across lost UAVs)
         else:
             sol = self.solve(
                 view.positions,
@@ -436,9 +499,13 @@ class CRTOPlanner(Planner):
                 rng=rng,
                 cov=cov,
                 forecast=forecast,
+                continuation=cont,
             )
             u, states = sol.headings, int(np.prod(sol.value.shape, dtype=np.int64))
             feasible = sol.feasible.reshape(-1)
+            if self.safety and forecast is None:
+                est = np.asarray(view.estimate)[..., :2]
+                self._commit(view.positions, u, sol.index, est, context)
         self.last_unsafe = ~feasible if self.safety else None
         self._wall_s += time.perf_counter() - t0
         self._states += states

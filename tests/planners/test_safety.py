@@ -251,7 +251,7 @@ def test_range_margins_uncapped_toward_r_low_and_capped_toward_r_high():
     rel = fb.centre
     dc = np.hypot(rel[..., 0], rel[..., 1])
     sig = np.sqrt((500.0 * rel[..., 0] / dc) ** 2 + (200.0 * rel[..., 1] / dc) ** 2)
-    low = S.near_margin(sig, dc)
+    low = S.near_margin(sig, np.hypot(pos[..., 0], pos[..., 1])[..., None])  # the sensors' range
     assert low.max() > S.MARGIN_CAP_M  # the cap would bind here
     rho = fb.rho
     rmin = np.maximum(dc - rho, rho * np.cos(0.5 * C.u_max) - dc)
@@ -259,6 +259,11 @@ def test_range_margins_uncapped_toward_r_low_and_capped_toward_r_high():
         dc + rho + np.minimum(3 * sig, S.MARGIN_CAP_M) - C.r_high, 0.0
     )
     np.testing.assert_allclose(fb.unary, want, rtol=1e-12, atol=1e-9)
+    # an uninformative estimate: the margin is nearly the UAV's own range, the same for all
+    # its candidates, so the least violation still ranks them by their orbit's range
+    huge = np.broadcast_to(np.eye(2) * 1e14, (B, 2, 2))
+    fh = S.fallbacks(pos, cand, OFF, est, speed=V, dt=T, constraints=C, cov=huge)
+    np.testing.assert_array_equal(np.argmin(fh.unary, -1), np.argmax(rmin, -1))
     # no usable covariance: the cap on both sides
     fn = S.fallbacks(
         pos, cand, OFF, est, speed=V, dt=T, constraints=C, cov=np.full((B, 2, 2), np.nan)

@@ -44,7 +44,12 @@ Fixed by safecrto (were strict xfail on main 320d608; numbers there -> now, same
   run 14 step 154) -> 0/16.
 - straight, M = 2, paper localization: 2/16 runs, range 809 m: the 300 m cap of the range
   margin let the truth in (estimate 513 m beyond the truth at 1.8 km, 3 sigma 931 m) -> the
-  uncapped near-side margin, 0/16 (worst range 1011 m).
+  uncapped near-side margin, 0/16 (worst range 1011 m). At the issue's 200 runs (seed 1202)
+  the first version of that margin (r = the candidate orbit's range) still gave 2/200 runs
+  (pair 147 m, range 649 m: with an uninformative estimate the margin grew with the orbit's
+  range and cancelled it, and straight's summed least violation traded a pair for it); with
+  r = the UAV's range and pairs first: 0/200 (worst pair 210 m, range 1011 m; 31 s wall at
+  load ~18). Not flown here at 200 runs for lack of a measured budget for the whole file.
 - straight in paper-3uav-wind: 1/24 runs, 0.35 % below R_l: the other UAVs' committed
   continuation was the calm orbit's extreme turn, not the outbound fallback's next turn
   (estimate errors ~1 m) -> 0/24 (worst range 1006 m).

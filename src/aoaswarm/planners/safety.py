@@ -87,13 +87,22 @@ range error along :math:`\ell` is :math:`N(0, \sigma_\ell^2)` and :math:`k = 3`
   1.8, where a long approach history is the baseline), and a bearing noise
   :math:`\sigma_\theta(d)` that grows with range only helps. :math:`x'` is excluded at
   :math:`k` sigma when :math:`m > k\sigma(x')`; the margin is the root of the equality,
-  :math:`m = k\sigma_\ell(1 - m/r)`, i.e.
+  :math:`m = k\sigma_\ell(1 - m/r)`, with :math:`r` the UAV's current range to
+  :math:`\hat x` (the sensors', not the candidate orbit's: with an uninformative estimate
+  :math:`m \approx r` is then the same for all of a UAV's candidates and the least violation
+  still ranks them by their orbit's range, instead of a margin that grows with the orbit's
+  range and cancels it; measured: straight, M = 2, paper localization, 200 runs: 2/200
+  violating runs, a pair at 147 m and a range of 649 m with the orbit's range, 0/200 with the
+  UAV's), i.e.
 
   .. math:: \frac1m = \frac1{k\sigma_\ell} + \frac1r
 
   (:func:`near_margin`): :math:`m \approx k\sigma_\ell` once the estimate is good
-  (:math:`k\sigma_\ell \ll r`) and :math:`m < r` always, so early, uninformative
-  estimates keep the swarm away without making every candidate infeasible. A fixed cap
+  (:math:`k\sigma_\ell \ll r`) and :math:`m < r` always (the near side of a fix is bounded
+  by the parallax a nearer emitter would have shown, where a symmetric :math:`k\sigma_\ell`
+  of several km would put it on the sensor). An uninformative estimate keeps the swarm out
+  until the fix is good, and a spike of :math:`\sigma_\ell` (the ML's first steps) makes a
+  decision unsafe rather than letting it in. A fixed cap
   (300 m, the first safe planners) let the truth in: measured with the paper's
   localization at M = 2, an estimate 513 m beyond the truth at 1.8 km with
   :math:`3\sigma_\ell` = 931 m, and the true path then dipped to 809 m.
@@ -217,7 +226,8 @@ def near_margin(sigma_m, rng, *, k: float = K_SIGMA) -> np.ndarray:
     :math:`1/m = 1/(k\sigma) + 1/r` (module docstring).
 
     ``sigma_m``: the standard deviation along the line of sight at the estimate; ``rng``: the
-    range of the estimate from the checked point. :math:`m \to k\sigma` for
+    range of the estimate from the sensor (the UAV now: the hypothetical emitter is nearer
+    to the sensors that measured it, whatever candidate is checked). :math:`m \to k\sigma` for
     :math:`k\sigma \ll r` and :math:`m < r` always.
     """
     ks = k * np.asarray(sigma_m, dtype=np.float64)
@@ -226,12 +236,12 @@ def near_margin(sigma_m, rng, *, k: float = K_SIGMA) -> np.ndarray:
         return np.where(np.isinf(ks), r, ks * r / (ks + r))
 
 
-def _range_margins(cov, los, est_margin):
-    """Margins ``(toward R_l, toward R_h)`` of the points at ``los`` from the estimate."""
+def _range_margins(cov, los, est_margin, rng):
+    """Margins ``(toward R_l, toward R_h)`` along ``los``; ``rng``: the sensors' range."""
     if est_margin is not None:
         return est_margin, est_margin
     sig = estimate_margin(cov, los, k=1.0, cap=np.inf)
-    low = near_margin(sig, _norm(los))
+    low = near_margin(sig, rng)
     if cov is not None:  # no usable covariance (a singular first step): the capped margin
         bad = ~np.all(np.isfinite(np.asarray(cov)), axis=(-2, -1))
         low = np.where(bad.reshape(bad.shape + (1,) * (low.ndim - 1)), MARGIN_CAP_M, low)
@@ -403,7 +413,7 @@ def fallbacks(
         phase = cand - s * (0.5 * np.pi - 0.5 * c.u_max)
         rel = centre - e[..., None, :]
         dc = _norm(rel)
-        ml, mh = _range_margins(cov, rel, est_margin)
+        ml, mh = _range_margins(cov, rel, est_margin, _norm(p - e)[..., None])
         rmin = np.maximum(dc - rho, rho * np.cos(0.5 * c.u_max) - dc)
         unary = np.maximum(c.r_low + ml - rmin, 0.0) + np.maximum(dc + rho + mh - c.r_high, 0.0)
         return Fallbacks("orbit", unary, rho, centre=centre, turn=s, phase=phase)
@@ -427,7 +437,9 @@ def fallbacks(
     est = e[..., None, None, :]
     gm = forecast.margin(np.arange(1, H + 2, dtype=np.float64))  # (B, M, H+1)
     g4 = gm[:, :, None, :]
-    ml, mh = _range_margins(cov, path[..., 1, :] - e[..., None, :], est_margin)
+    ml, mh = _range_margins(
+        cov, path[..., 1, :] - e[..., None, :], est_margin, _norm(p - e)[..., None]
+    )
     seg = segment_distance(path[..., :-1, :], path[..., 1:, :], est)  # (B, M, n, H+1)
     vel = speed * dt * _unit(u_last) + forecast.drift[..., None, :]
     tail = ray_distance(path[..., -1, :], vel, e[..., None, :]) - g4[..., -1]

@@ -21,7 +21,11 @@ fallbacks UAVs ``> i`` committed to at the previous decision (turning on in the 
 of their last fallback). That continuation was checked against UAV ``i``'s own continuation
 one step earlier, so each UAV keeps a safe move (recursive feasibility). The direct
 heading wins when it is safe; otherwise the safe candidate nearest the estimate's bearing;
-least violation only when none is safe (flagged in :attr:`StraightLinePlanner.last_unsafe`).
+least violation only when none is safe (flagged in :attr:`StraightLinePlanner.last_unsafe`),
+the pairs' first (their positions are known exactly), then the range's (against the widened
+estimate, which early on is mostly margin): summed, a range margin of a poor estimate
+outweighed a collision (measured: paper-2uav, ML on mean bearings, 40 runs, seed 0: a pair
+below c_l in 16 steps; 0 with pairs first).
 """
 
 from __future__ import annotations
@@ -149,15 +153,20 @@ class StraightLinePlanner(Planner):
             fa = _safety.fallbacks(pos[:, sl], cand[:, None], off[:, None], est[:, sl], **kw_i)
             v = fa.unary[:, 0]
             worst = v
+            pair = np.zeros_like(v)
             others = np.array([j for j in range(M) if j != i], dtype=np.int64)
             if others.size:
                 fb = _safety.fallbacks(pos, fixed_u[..., None], fixed_off[..., None], est, **kw)
                 pv = _safety.pair_table(fa, np.zeros_like(others), fb, others, cs)[..., 0]
-                v = v + pv.sum(axis=1)
+                pair = pv.sum(axis=1)
                 worst = np.maximum(worst, pv.max(axis=1))
             miss = np.abs(wrap_pi(cand - beta[:, i, None]))
-            best = v.min(axis=-1, keepdims=True)
-            k = np.argmin(np.where(v <= best + _TIE_M, miss, np.inf), axis=-1)
+            # least pair violation first (known positions), then range (against the widened
+            # estimate), then the bearing
+            ok = pair <= pair.min(axis=-1, keepdims=True) + _TIE_M
+            v = np.where(ok, v, np.inf)
+            ok &= v <= v.min(axis=-1, keepdims=True) + _TIE_M
+            k = np.argmin(np.where(ok, miss, np.inf), axis=-1)
             rows = np.arange(B)
             unsafe |= worst[rows, k] > _safety.SLACK_M
             out[:, i] = wrap_pi(cand[rows, k])

@@ -24,13 +24,11 @@ Known failures (DCAG: measured on main 9b3b024, its fallback filter, and after s
 margin change), kept as strict xfail so that they turn into failures (remove the mark) once
 fixed:
 
-- DCAG (bundled M = 3 model, per-agent fallback filter): calm M = 3 preset, 16 runs: 5/16
-  runs, 1.93 % of run-steps (range 739 m, pair 191 m); paper-3uav-wind, 24 runs: 1/24, 0.56 %
-  below R_l (642 m); the unsafe start of M = 2 is not saved.
-- DCAG M = 2, paper localization: 1/16 runs, 0.37 % of run-steps below R_l (945 m) since the
-  uncapped near-side margin (planners.safety ``near_margin``) changed the early path; the
-  violation is at step 137 with a 1 m estimate error (3 sigma 3 m): a decentralized
-  fallback conflict, not the margin (passed before on a different path).
+Fixed by safedcag (planners.dcag.protocol, the priority protocol): DCAG with the per-agent
+fallback filter of 9b3b024 violated in calm M = 3 (5/16 runs, 1.93 % of run-steps, range
+739 m, pair 191 m), paper-3uav-wind (1/24, 0.56 % below R_l), M = 2 with the paper
+localization (1/16, a fallback conflict at step 137) and did not save the unsafe M = 2
+start; with the protocol all of these pass (no xfail).
 
 Fixed by safecrto (were strict xfail on main 320d608; numbers there -> now, same seeds):
 
@@ -106,14 +104,8 @@ def _id(m, p, o):
     return f"M{m}-{p}" + (f"-{o['solver']}" if "solver" in o else "")
 
 
-_DCAG = "DCAG's per-agent fallback filter still violates at M = 3 (decentralized conflicts)"
 #: case id -> why it fails on main (module docstring for the numbers)
 KNOWN = {
-    "M2-dcag-paper": "DCAG M = 2 (paper localization): a fallback conflict at step 137",
-    "M3-dcag-paper": _DCAG,
-    "M3-dcag-preset": _DCAG,
-    "wind-dcag": _DCAG,
-    "unsafe-dcag": "DCAG does not save the unsafe start (M = 2) within 12 steps",
 }
 
 

@@ -13,10 +13,9 @@ turning) and the comms distance narrowed by the same margin (eqs. 42-43).
 The filter (numpy) is the reference of the compiled decoding kernel
 (:func:`aoaswarm.planners.dcag._kernels.decide`, parameters from :func:`safety_params`).
 
-**Fallback filter** (per agent, local; :func:`fallback_filter`): on top of the one-step
-filter, the safe planner (option ``safety``) keeps each agent a fallback of
-:mod:`aoaswarm.planners.safety` that holds for all later steps, checked against what the
-agent knows of the others.
+On top of this one-step filter the safe planner (option ``safety``) keeps every agent a
+fallback of :mod:`aoaswarm.planners.safety` that holds for all later steps, jointly with the
+other agents' fallbacks, by the priority protocol of :mod:`.protocol`.
 """
 
 from __future__ import annotations
@@ -173,115 +172,3 @@ def safety_filter(
     out = u.copy()
     out[bi, ai] = cand[np.arange(cand.shape[0]), np.argmin(score, axis=-1)]
     return out
-
-
-# -- the fallback filter (planners.safety) ------------------------------------------------
-def fallback_filter(
-    headings,
-    local_positions,
-    local_headings,
-    local_estimates,
-    context: PlanningContext,
-    *,
-    cov=None,
-    forecast=None,
-    directions=None,
-):
-    r"""Keep each agent a safe fallback (:mod:`aoaswarm.planners.safety`), locally.
-
-    Agent ``a`` checks the proposal and the candidates :math:`u_a(k) + \mathrm{linspace}(
-    -u_{max}, u_{max}, n)` with its own fallback (orbit in calm air, outbound in wind)
-    against its own estimate widened by the covariance margin, and against what it knows of
-    every other UAV ``j``: ``j``'s last known position and heading, flying on the
-    continuation of its own fallback (turning at :math:`u_{max}` in the direction
-    ``directions[:, a, j]`` of ``j``'s last observed turn; straight on in wind), with the
-    anti-collision distance widened and the comms distance narrowed by
-    :math:`2 v_0 T \sin(u_{max}/2)` (how far ``j``'s next position can deviate from that
-    extrapolation by turning, as in :func:`safety_filter`). No agent uses another's private
-    state. The proposal is kept when safe; otherwise the safe candidate closest to it;
-    the least violation only when none is safe.
-
-    The planner passes a forecast in calm air too (zero drift and gusts), so DCAG agents use
-    the outbound fallback there as well: an agent does not know which way a neighbour will
-    turn, and a neighbour flying out along its radial is predicted far better than its
-    orbit, whose side depends on that unknown turn. Measured (paper-3uav calm, 20 runs x
-    150 steps, violating run-steps): one-step filter only 16.8 %, orbit fallback 4.2 %
-    (worst pair 6 m), outbound 2.9 % (worst pair 189 m); paper-2uav and paper-3uav-wind
-    0.00 %. The rest are decentralized conflicts: two agents that each deviate from the
-    continuation the other assumed (BENCHMARKS.md, "safe planners").
-
-    Returns
-    -------
-    headings : ndarray, shape (B, M)
-    unsafe : ndarray of bool, shape (B,)
-        Some agent found no candidate with a safe fallback (beyond
-        :data:`~aoaswarm.planners.safety.SLACK_M`).
-    """
-    from .. import safety as S
-
-    c = context.constraints
-    lp = np.asarray(local_positions, dtype=np.float64)
-    lh = np.asarray(local_headings, dtype=np.float64)
-    le = np.asarray(local_estimates, dtype=np.float64)[..., :2]
-    u = np.asarray(headings, dtype=np.float64)
-    B, M = u.shape
-    a_idx = np.arange(M)
-    own = lp[:, a_idx, a_idx]  # (B, M, 2)
-    cur = lh[:, a_idx, a_idx]  # (B, M)
-    n = positive_int("n_headings", context.n_headings)
-    grid = np.linspace(-c.u_max, c.u_max, n) if n > 1 else np.zeros(1)
-    prop_off = np.clip(wrap_pi(u - cur), -c.u_max, c.u_max)
-    cand = np.concatenate([wrap_pi(cur + prop_off)[..., None], wrap_pi(cur[..., None] + grid)], -1)
-    off = np.concatenate([prop_off[..., None], np.broadcast_to(grid, (B, M, n))], -1)
-    cs = S.with_slack(c)
-    step = context.speed * context.dt
-    kw = dict(speed=context.speed, dt=context.dt, cov=cov, forecast=forecast)
-    kw["grid_step"] = 2.0 * c.u_max / (n - 1) if n > 1 else None
-    fa = S.fallbacks(own, cand, off, le, constraints=cs, **kw)
-    v = fa.unary
-    worst = v
-    if M > 1:
-        # what agent a knows of UAV j: flattened to B x (M*M) UAVs, estimate = a's own
-        if directions is None:
-            directions = np.ones((B, M, M))
-        known_fc = None
-        if forecast is not None:  # j's drift as predicted by a
-            known_fc = S.WindForecast(
-                np.repeat(forecast.drift, M, axis=1),
-                forecast.gust_sigma,
-                forecast.coefficient,
-                forecast.corr_steps,
-                np.repeat(forecast.drift_sigma, M, axis=1),
-            )
-            j_off = np.zeros((B, M, M))
-        else:
-            j_off = directions * c.u_max
-        j_head = wrap_pi(lh + j_off)
-        est_a = np.broadcast_to(le[:, :, None, :], (B, M, M, 2)).reshape(B, M * M, 2)
-        fb = S.fallbacks(
-            lp.reshape(B, M * M, 2),
-            j_head.reshape(B, M * M, 1),
-            j_off.reshape(B, M * M, 1),
-            est_a,
-            constraints=cs,
-            **dict(kw, forecast=known_fc),
-        )
-        dev = 2.0 * step * math.sin(0.5 * c.u_max)
-        cp = S.Constraints(
-            u_max=c.u_max,
-            r_low=c.r_low,
-            r_high=c.r_high,
-            c_low=cs.c_low + dev,
-            c_high=max(cs.c_high - dev, cs.c_low + dev + 1.0),
-        )
-        ia, ja = np.nonzero(~np.eye(M, dtype=bool))
-        pv = S.pair_table(fa, ia, fb, ia * M + ja, cp)[..., 0]  # (B, M(M-1), n+1)
-        pv = pv.reshape(B, M, M - 1, n + 1)
-        v = v + pv.sum(axis=2)
-        worst = np.maximum(worst, pv.max(axis=2))
-    miss = np.abs(wrap_pi(cand - u[..., None]))
-    best = v.min(axis=-1, keepdims=True)
-    k = np.argmin(np.where(v <= best + 1e-9, miss, np.inf), axis=-1)
-    pick = np.take_along_axis(cand, k[..., None], -1)[..., 0]
-    bad = np.take_along_axis(worst, k[..., None], -1)[..., 0] > S.SLACK_M
-    return pick, bad.any(axis=-1)

@@ -9,13 +9,14 @@ view only (the networks are block-diagonal, the features and the safety filter a
 no agent reads another agent's private state. When the view carries no local fields (a
 simulator without a comms model), every agent is given the full, shared view.
 
-**Safety filter** (per agent, local): :mod:`.filter`. With ``safety`` (default) each
-agent's heading then keeps a safe fallback (:func:`~.filter.fallback_filter`, numpy, after
-either implementation of the one-step filter): its own fallback against its own estimate
-widened by the covariance margin and the wind forecast, and against every other UAV as it
-knows it (last position and heading, on the continuation of the turn it last saw, widened by
-the turn capability). Decisions where some agent has no safe candidate are flagged in
-:attr:`DCAGPlanner.last_unsafe`.
+**Safety filter** (per agent, local): :mod:`.filter`. With ``safety`` (default) the
+headings then go through the priority protocol of :mod:`.protocol` (numpy, after either
+implementation of the one-step filter): the agents decide in index order, each keeping a
+fallback (orbit in calm air, outbound in wind) that is safe against its own estimate widened
+by the covariance margin, against the fallbacks the higher-priority agents chose this step
+and against the lower-priority agents' continuations; it derives why the fallbacks then stay
+jointly safe, and what it costs in messages. Lost UAVs are out of the checks. Decisions
+where some agent has no safe candidate are flagged in :attr:`DCAGPlanner.last_unsafe`.
 
 **Implementations.** :func:`~.filter.safety_filter` (numpy) is the reference; by default
 (``impl="numba"``) the planner runs the features, the decoding and this filter as compiled
@@ -38,8 +39,9 @@ from ..crto.base import OBJECTIVES
 from .auto import AutoTraining, auto_policy
 from .envelope import DEFAULT_LABEL_SAFETY, Envelope
 from .features import check_view, full_view
-from .filter import _cis, fallback_filter, safety_filter, safety_params
+from .filter import _cis, safety_filter, safety_params
 from .policy import BUNDLED, DCAGPolicy, bundled_model_path, bundled_policy, check_impl
+from .protocol import PROTOCOLS, priority_filter
 from .setpolicy import SetPolicy, bundled_set_path, load_policy
 
 
@@ -70,8 +72,11 @@ class DCAGPlanner(Planner):
         the scenario's envelope and cached (:mod:`.auto`; the first run trains, later runs
         reuse it). A path may hold either kind of model.
     safety : bool
-        Apply :func:`safety_filter` and then :func:`~.filter.fallback_filter` (default
+        Apply :func:`safety_filter` and then the protocol of :mod:`.protocol` (default
         true); false: the network's headings unfiltered (the negative control).
+    protocol : {"priority", "independent"}
+        :func:`~.protocol.priority_filter`'s protocol: ``"independent"`` (every agent checks
+        the others' continuations only) is unsound, kept as a negative control.
     threads : int
         onnxruntime threads.
     check : bool
@@ -104,6 +109,7 @@ class DCAGPlanner(Planner):
         model=None,
         *,
         safety: bool = True,
+        protocol: str = "priority",
         threads: int = 1,
         check: bool = True,
         impl: str = "numba",
@@ -134,6 +140,7 @@ class DCAGPlanner(Planner):
         self._given = model
         self._policy = model
         self.safety = parse_flag("safety", safety)
+        self.protocol = _choice("protocol", protocol, PROTOCOLS)
         if isinstance(threads, str) and threads.strip().isdigit():
             threads = int(threads)
         self.threads = positive_int("threads", threads)
@@ -155,8 +162,7 @@ class DCAGPlanner(Planner):
         self._checked: tuple | None = None
         self._sprm = None
         self._wind = _safety.WindPredictor()
-        self._prev_lh: np.ndarray | None = None
-        self._dirs: np.ndarray | None = None
+        self._commit: np.ndarray | None = None  # (B, M) each agent's own orbit direction
         #: (B,) bool of the last decision: some agent had no candidate with a safe fallback
         self.last_unsafe: np.ndarray | None = None
         self._set_fallback = None
@@ -227,7 +233,7 @@ class DCAGPlanner(Planner):
     def reset(self, *, batch: int, n_uavs: int, context: PlanningContext) -> None:
         self._checked = None
         self._wind.reset(context, batch, n_uavs)
-        self._prev_lh = self._dirs = self.last_unsafe = None
+        self._commit = self.last_unsafe = None
         policy = self._ensure(n_uavs, context)
         if self.impl == "numba":  # load the kernels here, not in the first (timed) step
             policy.warm_up(self._sprm if self.safety else None)
@@ -259,27 +265,24 @@ class DCAGPlanner(Planner):
         return u
 
     def _fallback(self, u, lp, lh, le, view, context):
-        """The fallback filter with the agents' memory of the others' last turns."""
-        c = context.constraints
+        """The priority protocol; each agent remembers its own committed orbit direction."""
         B, M = u.shape
-        if self._dirs is None or self._dirs.shape != lh.shape:
-            own = lp.reshape(B, M * M, 2)
-            est = np.broadcast_to(le[:, :, None, :2], (B, M, M, 2)).reshape(B, M * M, 2)
-            self._dirs = _safety.fallback_directions(
-                own, lh.reshape(B, M * M, 1), np.zeros(1), est, c.u_max
-            ).reshape(B, M, M)
-        elif self._prev_lh is not None:
-            turn = np.angle(np.exp(1j * (lh - self._prev_lh)))
-            self._dirs = np.where(np.abs(turn) > 1e-9, np.sign(turn), self._dirs)
-        self._prev_lh = np.array(lh, dtype=np.float64)
         idx = np.arange(M)
         own_p, own_u = lp[:, idx, idx], lh[:, idx, idx]
-        fc = self._wind(own_p, own_u, view.step, context)
-        if fc is None:  # calm air: the outbound fallback too (see fallback_filter)
-            fc = _safety.WindForecast(np.zeros((B, M, 2)), 0.0, 0.0, 1, np.zeros((B, M)))
-        cov = _safety.covariance_from_info(view.info)
-        out, self.last_unsafe = fallback_filter(
-            u, lp, lh, le, context, cov=cov, forecast=fc, directions=self._dirs
+        fc = self._wind(own_p, own_u, view.step, context)  # None in calm air: the orbit
+        if self._commit is not None and self._commit.shape != (B, M):
+            self._commit = None
+        out, self.last_unsafe, self._commit = priority_filter(
+            u,
+            own_p,
+            own_u,
+            le,
+            context,
+            cov=_safety.covariance_from_info(view.info),
+            forecast=fc,
+            committed=self._commit,
+            active=view.active,
+            protocol=self.protocol,
         )
         return out
 

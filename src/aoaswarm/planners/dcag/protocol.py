@@ -1,0 +1,198 @@
+r"""DCAG safe decisions: a priority protocol that keeps every pair's fallbacks jointly safe.
+
+Each agent ``i`` flies a *committed fallback* :math:`F_i` (:mod:`aoaswarm.planners.safety`:
+the orbit in calm air, outbound in wind): its last chosen heading and then the fallback
+manoeuvre for ever. Its *continuation* :math:`C_i` is the candidate of this step that flies
+on along :math:`F_i` (orbit: the extreme turn :math:`s_i u_{max}` of the committed direction
+:math:`s_i`; outbound: the turn toward the outward radial rounded to the grid), so the
+fallback of :math:`C_i` is the rest of :math:`F_i`.
+
+**Protocol** (:func:`priority_filter`). The agents decide one after the other in a fixed
+priority order (the UAV index). Agent ``i`` checks each of its candidates ``x`` (the
+network's proposal first, then the grid :math:`u_i(k) + \mathrm{linspace}(-u_{max},
+u_{max}, n)`) with its fallback :math:`F(x)` against
+
+- its own estimate, widened by the covariance margin (range, eqs. 40-41);
+- the fallback :math:`F(x_j)` of the heading :math:`x_j` each higher-priority agent
+  ``j < i`` chose this step (received within the step);
+- the fallback :math:`F(C_j)` of each lower-priority agent's continuation ``j > i``
+  (received at the start of the step);
+
+and takes the proposal when it is safe, otherwise the safe candidate closest to it, and
+the least total violation only when none is safe (flagged unsafe).
+
+**Why it is safe (recursive feasibility).** Invariant :math:`I(k)`: the committed
+fallbacks are each range-safe and pairwise safe. Suppose :math:`I(k)` and let agents
+``1..i-1`` have chosen. For agent ``i`` the continuation :math:`C_i` is safe: its range
+check and its pairs with ``j > i`` are parts of :math:`F_i`, :math:`F_j` (by :math:`I(k)`),
+and each ``j < i`` chose :math:`x_j` checked against :math:`F(C_i)` (``i > j``), or kept
+:math:`C_j`, safe against :math:`C_i` by :math:`I(k)`. So a safe candidate exists for
+every agent, and for every pair ``j < i`` agent ``i``'s choice was checked against ``j``'s
+final choice: :math:`I(k+1)` holds. Two agents never both deviate from what the other
+assumed, which is the failure of checking only the others' continuations (option
+``protocol="independent"``, kept as the negative control: it is unsound, and measured to
+violate). The estimate moving between steps, and the gusts, are absorbed by the
+:data:`~aoaswarm.planners.safety.SLACK_M` hysteresis and the gust margin, as in the
+centralized planners.
+
+**What it costs.** No agent reads another's private state: agent ``j``'s fallback is
+computed by ``j`` from its own position, heading, estimate and wind forecast and sent with
+its message (calm: its position, heading and one bit, the direction :math:`s_j`; wind: its
+estimate and predicted drift too, 4 more numbers). Per step every agent sends one message
+*after* it decided, and agent ``i`` waits for the messages of ``1..i-1``: ``M`` broadcasts
+per step, but ``M`` sequential hops of latency (versus one for the unsafe independent
+check). **Assumption:** those messages are delivered within the step among the active
+UAVs (perfect comms, as in the presets); a lost UAV (``active`` false) sends nothing and
+is out of the safety contract (DESIGN section 12), so no agent checks against it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ...core._validate import positive_int
+from ...core.angles import wrap_pi
+from .. import safety as S
+from ..base import PlanningContext
+
+PROTOCOLS = ("priority", "independent")
+
+
+def select(fa: S.Fallbacks, idx) -> S.Fallbacks:
+    """The fallbacks of one candidate per UAV, ``idx (B, M)``: a :class:`Fallbacks` with
+    ``n = 1``."""
+    idx = np.asarray(idx)
+
+    def g(a):
+        if a is None:
+            return None
+        ix = idx.reshape(idx.shape + (1,) * (a.ndim - 2))
+        return np.take_along_axis(a, ix, axis=2)
+
+    return S.Fallbacks(
+        fa.kind,
+        g(fa.unary),
+        fa.rho,
+        g(fa.centre),
+        g(fa.turn),
+        g(fa.phase),
+        g(fa.path),
+        g(fa.velocity),
+        fa.margin,
+    )
+
+
+def continuation_index(fa: S.Fallbacks, positions, headings, estimate, committed, n, u_max):
+    """Index ``(B, M)`` into the candidates ``[proposal, grid...]`` of each agent's
+    continuation (module docstring); ``committed (B, M)``: the orbit directions (+-1)."""
+    if fa.kind == "orbit":
+        return np.where(np.asarray(committed) > 0, n, 1)
+    d = np.asarray(positions) - np.asarray(estimate)
+    turn = np.clip(wrap_pi(np.arctan2(d[..., 1], d[..., 0]) - headings), -u_max, u_max)
+    if n == 1:
+        return np.ones(turn.shape, dtype=np.int64)
+    grid = 2.0 * u_max / (n - 1)
+    return 1 + np.clip(np.round((turn + u_max) / grid).astype(np.int64), 0, n - 1)
+
+
+def priority_filter(
+    headings,
+    positions,
+    own_headings,
+    estimates,
+    context: PlanningContext,
+    *,
+    cov=None,
+    forecast: S.WindForecast | None = None,
+    committed=None,
+    active=None,
+    protocol: str = "priority",
+):
+    """Safe headings of the agents by the priority protocol (module docstring).
+
+    Parameters
+    ----------
+    headings : array_like, shape (B, M)
+        Proposed next headings (the network's, after the one-step filter).
+    positions : array_like, shape (B, M, 2)
+        Each agent's own position.
+    own_headings : array_like, shape (B, M)
+        Each agent's own current heading.
+    estimates : array_like, shape (B, M, 2)
+        Each agent's own emitter estimate.
+    cov : array_like, shape (B, 2, 2), optional
+        Estimate covariance (the margin of :func:`~aoaswarm.planners.safety.estimate_margin`).
+    forecast : WindForecast, optional
+        Wind forecast per agent: the outbound fallback; None: calm air, the orbit.
+    committed : array_like, shape (B, M), optional
+        Orbit direction (+-1) each agent committed to at its last decision; None (first
+        decision): the direction away from its estimate.
+    active : array_like of bool, shape (B, M), optional
+        False: a lost UAV, left out of every check (and its own decision is not checked).
+    protocol : {"priority", "independent"}
+        ``"independent"``: every agent checks the others' continuations only (the unsound
+        negative control).
+
+    Returns
+    -------
+    headings : ndarray, shape (B, M)
+    unsafe : ndarray of bool, shape (B,)
+        Some active agent found no candidate with a safe fallback (beyond
+        :data:`~aoaswarm.planners.safety.SLACK_M`).
+    direction : ndarray, shape (B, M)
+        The orbit direction of each chosen fallback (calm air; +-1), to pass as
+        ``committed`` next step.
+    """
+    if protocol not in PROTOCOLS:
+        raise ValueError(f"`protocol` must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
+    c = context.constraints
+    own = np.asarray(positions, dtype=np.float64)
+    cur = np.asarray(own_headings, dtype=np.float64)
+    est = np.asarray(estimates, dtype=np.float64)[..., :2]
+    u = np.asarray(headings, dtype=np.float64)
+    B, M = u.shape
+    n = positive_int("n_headings", context.n_headings)
+    grid = np.linspace(-c.u_max, c.u_max, n) if n > 1 else np.zeros(1)
+    prop_off = np.clip(wrap_pi(u - cur), -c.u_max, c.u_max)
+    cand = np.concatenate([wrap_pi(cur + prop_off)[..., None], wrap_pi(cur[..., None] + grid)], -1)
+    off = np.concatenate([prop_off[..., None], np.broadcast_to(grid, (B, M, n))], -1)
+    cs = S.with_slack(c)
+    fa = S.fallbacks(
+        own,
+        cand,
+        off,
+        est,
+        speed=context.speed,
+        dt=context.dt,
+        constraints=cs,
+        cov=cov,
+        forecast=forecast,
+        grid_step=2.0 * c.u_max / (n - 1) if n > 1 else None,
+    )
+    if committed is None:
+        committed = S.fallback_directions(own, cur[..., None], np.zeros(1), est, c.u_max)[..., 0]
+    cont = continuation_index(fa, own, cur, est, committed, n, c.u_max)
+    act = np.ones((B, M), dtype=bool) if active is None else np.asarray(active, dtype=bool)
+    miss = np.abs(wrap_pi(cand - u[..., None]))
+    chosen = cont.copy()
+    bad = np.zeros((B, M), dtype=bool)
+    known = select(fa, cont)  # what the others know of each agent before it decides
+    for i in range(M):
+        v, worst = fa.unary[:, i], fa.unary[:, i]
+        if M > 1:
+            others = np.array([j for j in range(M) if j != i])
+            pv = S.pair_table(fa, np.full(M - 1, i), known, others, cs)[..., 0]
+            pv = pv * act[:, others, None]  # lost UAVs are out of the checks
+            v, worst = v + pv.sum(axis=1), np.maximum(worst, pv.max(axis=1))
+        best = v.min(axis=-1, keepdims=True)
+        k = np.argmin(np.where(v <= best + 1e-9, miss[:, i], np.inf), axis=-1)
+        chosen[:, i] = k
+        bad[:, i] = act[:, i] & (np.take_along_axis(worst, k[:, None], -1)[:, 0] > S.SLACK_M)
+        if protocol == "priority":  # agent i's decision message
+            known = select(fa, np.where(np.arange(M) <= i, chosen, cont))
+    pick = np.take_along_axis(cand, chosen[..., None], -1)[..., 0]
+    if fa.turn is not None:
+        direction = np.take_along_axis(fa.turn, chosen[..., None], -1)[..., 0]
+    else:
+        direction = np.asarray(committed, dtype=np.float64)
+    return pick, bad.any(axis=-1), direction

@@ -145,3 +145,33 @@ def test_select_takes_one_candidate_per_uav():
     np.testing.assert_array_equal(sel.unary[:, :, 0], fa.unary[b, m, idx])
     with pytest.raises(ValueError, match="protocol"):
         priority_filter(head, pos, head, np.zeros((4, 3, 2)), CTX, protocol="x")
+
+
+@pytest.mark.parametrize("m", [2, 3, 5, 8])
+def test_compiled_orbit_protocol_equals_the_numpy_reference_batched_and_looped(m):
+    rng = np.random.default_rng(40 + m)
+    B = 200
+    pos, head = _start(rng, B, m)
+    pos *= 1.0 + rng.uniform(0.0, 2.0, (B, 1, 1))  # 3.5-10 km from the emitter
+    est = rng.normal(0.0, 300.0, (B, m, 2)) + np.array([1500.0, 0.0])
+    A = rng.normal(size=(B, 2, 2)) * 30.0
+    cov = A @ A.transpose(0, 2, 1)
+    cov[::7] = np.nan  # no usable covariance: the capped margin
+    prop = head + rng.uniform(-0.4, 0.4, (B, m))
+    kw = {
+        "cov": cov,
+        "committed": np.where(rng.random((B, m)) < 0.5, 1.0, -1.0),
+        "active": rng.random((B, m)) > 0.1,
+    }
+    for opts in ({}, kw, {**kw, "protocol": "independent"}):
+        ref = priority_filter(prop, pos, head, est, CTX, **opts)
+        fast = priority_filter(prop, pos, head, est, CTX, impl="numba", **opts)
+        for r, f in zip(ref, fast, strict=True):
+            np.testing.assert_array_equal(f, r)
+        assert 0.0 < ref[1].mean() < 1.0 or m == 2  # both safe and unsafe runs are covered
+        for b in range(0, B, 23):  # one run at a time
+            one = {k: (v[b : b + 1] if k != "protocol" else v) for k, v in opts.items()}
+            f1 = priority_filter(prop[b : b + 1], pos[b : b + 1], head[b : b + 1],
+                                 est[b : b + 1], CTX, impl="numba", **one)  # fmt: skip
+            for r, f in zip(fast, f1, strict=True):
+                np.testing.assert_array_equal(f[0], r[b])

@@ -10,7 +10,7 @@ no agent reads another agent's private state. When the view carries no local fie
 simulator without a comms model), every agent is given the full, shared view.
 
 **Safety filter** (per agent, local): :mod:`.filter`. With ``safety`` (default) the
-headings then go through the priority protocol of :mod:`.protocol` (numpy, after either
+headings then go through the priority protocol of :mod:`.protocol` (after either
 implementation of the one-step filter): the agents decide in index order, each keeping a
 fallback (orbit in calm air, outbound in wind) that is safe against its own estimate widened
 by the covariance margin, against the fallbacks the higher-priority agents chose this step
@@ -21,7 +21,9 @@ where some agent has no safe candidate are flagged in :attr:`DCAGPlanner.last_un
 **Implementations.** :func:`~.filter.safety_filter` (numpy) is the reference; by default
 (``impl="numba"``) the planner runs the features, the decoding and this filter as compiled
 kernels (:mod:`._kernels`, with :func:`~.filter.safety_params`), which take the same decisions
-3-4x faster for one run and ~1.5x batched; onnxruntime evaluates the networks in both.
+3-4x faster for one run and ~1.5x batched; onnxruntime evaluates the networks in both. The
+protocol in calm air is compiled too (:mod:`._protocol_kernel`, the same decisions as the
+numpy :func:`~.protocol.priority_filter`); in wind it runs on numpy.
 """
 
 from __future__ import annotations
@@ -237,6 +239,10 @@ class DCAGPlanner(Planner):
         policy = self._ensure(n_uavs, context)
         if self.impl == "numba":  # load the kernels here, not in the first (timed) step
             policy.warm_up(self._sprm if self.safety else None)
+            if self.safety:
+                from . import _protocol_kernel
+
+                _protocol_kernel.warm_up()
 
     def plan(self, view: SwarmView, context: PlanningContext, rng: np.random.Generator):
         """Next headings ``(B, M)``; agent ``a`` uses ``view.local_*[:, a]`` only."""
@@ -283,6 +289,7 @@ class DCAGPlanner(Planner):
             committed=self._commit,
             active=view.active,
             protocol=self.protocol,
+            impl=self.impl,
         )
         return out
 

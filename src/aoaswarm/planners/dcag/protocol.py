@@ -48,6 +48,8 @@ is out of the safety contract (DESIGN section 12), so no agent checks against it
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from ...core._validate import positive_int
@@ -107,6 +109,7 @@ def priority_filter(
     committed=None,
     active=None,
     protocol: str = "priority",
+    impl: str = "numpy",
 ):
     """Safe headings of the agents by the priority protocol (module docstring).
 
@@ -132,6 +135,9 @@ def priority_filter(
     protocol : {"priority", "independent"}
         ``"independent"``: every agent checks the others' continuations only (the unsound
         negative control).
+    impl : {"numpy", "numba"}
+        ``"numba"``: the compiled kernel :func:`._protocol_kernel.priority_orbit` in calm air
+        (``forecast`` None; the same decisions); the outbound fallback runs on numpy either way.
 
     Returns
     -------
@@ -145,6 +151,10 @@ def priority_filter(
     """
     if protocol not in PROTOCOLS:
         raise ValueError(f"`protocol` must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
+    if impl == "numba" and forecast is None:
+        return _compiled_orbit(
+            headings, positions, own_headings, estimates, context, cov, committed, active, protocol
+        )
     c = context.constraints
     own = np.asarray(positions, dtype=np.float64)
     cur = np.asarray(own_headings, dtype=np.float64)
@@ -196,3 +206,49 @@ def priority_filter(
     else:
         direction = np.asarray(committed, dtype=np.float64)
     return pick, bad.any(axis=-1), direction
+
+
+@lru_cache(maxsize=16)
+def _kernel_constants(speed, dt, c, n_headings):
+    """The candidate grid and the ``prm`` of :func:`._protocol_kernel.priority_orbit`."""
+    n = positive_int("n_headings", n_headings)
+    grid = np.linspace(-c.u_max, c.u_max, n) if n > 1 else np.zeros(1)
+    cs = S.with_slack(c)
+    rho = S.turn_radius(speed, dt, c.u_max)
+    limits = [cs.r_low, cs.r_high, cs.c_low, cs.c_high]
+    prm = np.array([c.u_max, speed * dt, rho, *limits, S.K_SIGMA, S.MARGIN_CAP_M, S.SLACK_M])
+    grid.flags.writeable = prm.flags.writeable = False
+    return grid, prm
+
+
+def _compiled_orbit(headings, positions, own_headings, estimates, context, cov, committed,
+                    active, protocol):  # fmt: skip
+    from . import _protocol_kernel as K
+
+    u = np.ascontiguousarray(headings, dtype=np.float64)
+    B, M = u.shape
+    grid, prm = _kernel_constants(context.speed, context.dt, context.constraints,
+                                  context.n_headings)  # fmt: skip
+    f64 = np.float64
+    cov_a = np.zeros((B, 2, 2)) if cov is None else np.ascontiguousarray(cov, dtype=f64)
+    com = np.zeros((B, M)) if committed is None else np.ascontiguousarray(committed, dtype=f64)
+    act = np.ones((B, M), bool) if active is None else np.ascontiguousarray(active, dtype=bool)
+    out_u, out_unsafe, out_dir = np.empty((B, M)), np.empty(B, dtype=bool), np.empty((B, M))
+    K.priority_orbit(
+        u,
+        np.ascontiguousarray(positions, dtype=f64),
+        np.ascontiguousarray(own_headings, dtype=f64),
+        np.ascontiguousarray(np.asarray(estimates, dtype=f64)[..., :2]),
+        cov_a,
+        cov is not None,
+        com,
+        committed is not None,
+        act,
+        grid,
+        prm,
+        protocol == "priority",
+        out_u,
+        out_unsafe,
+        out_dir,
+    )
+    return out_u, out_unsafe, out_dir

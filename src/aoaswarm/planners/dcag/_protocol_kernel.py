@@ -1,0 +1,199 @@
+r"""Compiled (numba) priority protocol of :mod:`.protocol` for calm air (the orbit fallback).
+
+:func:`priority_orbit` computes, run by run and agent by agent, what
+:func:`.protocol.priority_filter` computes with numpy (the reference) when ``forecast`` is
+None: the candidates ``[proposal, grid...]``, each candidate's orbit (direction, centre,
+phase: :func:`aoaswarm.planners.safety.fallbacks`), its range violation against the own
+estimate widened by :func:`~aoaswarm.planners.safety.estimate_margin`, the continuations,
+and the agents' decisions in priority order with the closed-form pair check of
+:func:`~aoaswarm.planners.safety.pair_table`. The formulas are those of the reference,
+operation for operation, with ``math`` instead of numpy's SIMD routines: values agree to a
+few ulp, so the decisions are the same except at exact ties of the 1e-9 m tolerance (none
+in the states of the tests). The outbound fallback (wind) stays on the numpy reference.
+
+Everything the kernel calls is in this module: numba's disk cache does not notice a change
+in another module that a cached function calls.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numba
+import numpy as np
+
+TWO_PI = 2.0 * math.pi
+
+#: layout of ``prm``
+PRM = ("u_max", "step", "rho", "r_low", "r_high", "c_low", "c_high", "k_sigma", "cap", "slack")
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _mod_2pi(x):
+    """``np.mod(x, 2 pi)`` (as :func:`._kernels.mod_2pi`)."""
+    if 0.0 <= x < TWO_PI:
+        return x + 0.0
+    if -TWO_PI < x < 0.0:
+        return x + TWO_PI
+    m = np.fmod(x, TWO_PI)
+    if m < 0.0:
+        m += TWO_PI
+    elif m == 0.0:
+        m = 0.0
+    return m
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _wrap_pi(a):
+    """:func:`aoaswarm.core.angles.wrap_pi`, bit for bit."""
+    w = math.pi - _mod_2pi(math.pi - a)
+    return w + TWO_PI if w <= -math.pi else w
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _margin(cov, has_cov, b, lx, ly, k, cap):
+    """:func:`aoaswarm.planners.safety.estimate_margin` of one line of sight."""
+    if not has_cov:
+        return 0.0
+    n = math.sqrt(lx * lx + ly * ly)
+    if not n > 0.0:
+        n = 1.0
+    x, y = lx / n, ly / n
+    var = cov[b, 0, 0] * x * x + (cov[b, 0, 1] + cov[b, 1, 0]) * x * y + cov[b, 1, 1] * y * y
+    m = k * math.sqrt(max(var, 0.0))
+    if math.isfinite(m):
+        return min(m, cap)
+    return cap
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _pair(cxa, cya, ta, sa, ca, cxb, cyb, tb, sb, cb, rho, cosh, c_low, c_high):
+    """Orbit pair violation of :func:`aoaswarm.planners.safety.pair_table`."""
+    cx = cxa - cxb
+    cy = cya - cyb
+    dist = math.sqrt(cx * cx + cy * cy)
+    if ta == tb:
+        amp = 2.0 * rho * abs(sa * cb - ca * sb)
+        dmin = max(dist - amp, amp * cosh - dist)
+        dmax = dist + amp
+    else:
+        proj = -(sa * cb + ca * sb) * cx + (ca * cb - sa * sb) * cy
+        along = max(abs(proj) - 2.0 * rho, 0.0)
+        dmin = math.sqrt(max(dist * dist - proj * proj, 0.0) + along * along)
+        dmax = dist + 2.0 * rho
+    return max(c_low - dmin, 0.0) + max(dmax - c_high, 0.0)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def priority_orbit(
+    u, pos, cur, est, cov, has_cov, committed, has_commit, active, grid, prm, priority,
+    out_u, out_unsafe, out_dir,
+):  # fmt: skip
+    """Decisions ``out_u (B, M)``, flags ``out_unsafe (B,)``, directions ``out_dir (B, M)``.
+
+    ``u, cur (B, M)``; ``pos, est (B, M, 2)``; ``cov (B, 2, 2)`` (read if ``has_cov``);
+    ``committed (B, M)`` (read if ``has_commit``); ``active (B, M)`` bool; ``grid (n,)``;
+    ``prm`` as :data:`PRM` (the constraints already tightened by the slack); ``priority``:
+    false for the independent check.
+    """
+    B, M = u.shape
+    n = grid.shape[0]
+    nc = n + 1
+    u_max, step, rho = prm[0], prm[1], prm[2]
+    r_low, r_high, c_low, c_high = prm[3], prm[4], prm[5], prm[6]
+    k_sig, cap, slack = prm[7], prm[8], prm[9]
+    cosh = math.cos(0.5 * u_max)
+    q_turn = 0.5 * math.pi + 0.5 * u_max
+    q_phase = 0.5 * math.pi - 0.5 * u_max
+    cand = np.empty((M, nc))
+    turn = np.empty((M, nc))
+    cx = np.empty((M, nc))
+    cy = np.empty((M, nc))
+    sh = np.empty((M, nc))
+    ch = np.empty((M, nc))
+    un = np.empty((M, nc))
+    known = np.empty(M, dtype=np.int64)
+    cont = np.empty(M, dtype=np.int64)
+    vs = np.empty(nc)
+    ws = np.empty(nc)
+    for b in range(B):
+        for a in range(M):
+            px, py = pos[b, a, 0], pos[b, a, 1]
+            ex, ey = est[b, a, 0], est[b, a, 1]
+            dx, dy = ex - px, ey - py
+            h0 = cur[b, a]
+            for c in range(nc):
+                if c == 0:
+                    off = min(max(_wrap_pi(u[b, a] - h0), -u_max), u_max)
+                else:
+                    off = grid[c - 1]
+                h = _wrap_pi(h0 + off)
+                cand[a, c] = h
+                ck, sk = math.cos(h), math.sin(h)
+                if abs(off) >= u_max * (1.0 - 1e-9):
+                    s = 1.0 if off > 0.0 else (-1.0 if off < 0.0 else 0.0)
+                else:
+                    s = -1.0 if ck * dy - sk * dx > 0.0 else 1.0
+                turn[a, c] = s
+                g = h + s * q_turn
+                ox = px + step * ck + rho * math.cos(g)
+                oy = py + step * sk + rho * math.sin(g)
+                cx[a, c], cy[a, c] = ox, oy
+                ph = 0.5 * (h - s * q_phase)
+                sh[a, c], ch[a, c] = math.sin(ph), math.cos(ph)
+                rx, ry = ox - ex, oy - ey
+                dc = math.sqrt(rx * rx + ry * ry)
+                m = _margin(cov, has_cov, b, rx, ry, k_sig, cap)
+                rmin = max(dc - rho, rho * cosh - dc)
+                un[a, c] = max(r_low + m - rmin, 0.0) + max(dc + rho + m - r_high, 0.0)
+            if has_commit:
+                s0 = committed[b, a]
+            else:  # away from the estimate (safety.fallback_directions of the heading)
+                s0 = -1.0 if math.cos(h0) * dy - math.sin(h0) * dx > 0.0 else 1.0
+            cont[a] = n if s0 > 0 else 1
+            known[a] = cont[a]
+        bad = False
+        for i in range(M):
+            best_c, best_v, best_miss, best_w = 0, np.inf, np.inf, 0.0
+            # the least violation first, then the closest to the proposal within 1e-9
+            for c in range(nc):
+                v = un[i, c]
+                w = v
+                for j in range(M):
+                    if j == i or not active[b, j]:
+                        continue
+                    kj = known[j]
+                    pv = _pair(
+                        cx[i, c], cy[i, c], turn[i, c], sh[i, c], ch[i, c],
+                        cx[j, kj], cy[j, kj], turn[j, kj], sh[j, kj], ch[j, kj],
+                        rho, cosh, c_low, c_high,
+                    )  # fmt: skip
+                    v += pv
+                    w = max(w, pv)
+                vs[c], ws[c] = v, w
+                best_v = min(best_v, v)
+            for c in range(nc):
+                if vs[c] <= best_v + 1e-9:
+                    miss = abs(_wrap_pi(cand[i, c] - u[b, i]))
+                    if miss < best_miss:
+                        best_c, best_miss, best_w = c, miss, ws[c]
+            if active[b, i] and best_w > slack:
+                bad = True
+            out_u[b, i] = cand[i, best_c]
+            out_dir[b, i] = turn[i, best_c]
+            if priority:
+                known[i] = best_c
+        out_unsafe[b] = bad
+    return out_u
+
+
+def warm_up() -> None:
+    """Compile (or load from the cache) :func:`priority_orbit` on a tiny problem."""
+    B, M, n = 1, 2, 3
+    z = np.zeros((B, M))
+    pos = np.array([[[0.0, 0.0], [500.0, 0.0]]])
+    priority_orbit(
+        z, pos, z, np.full((B, M, 2), 5000.0), np.zeros((B, 2, 2)), False, z, False,
+        np.ones((B, M), dtype=np.bool_), np.linspace(-0.2, 0.2, n), np.zeros(len(PRM)), True,
+        np.empty((B, M)), np.empty(B, dtype=np.bool_), np.empty((B, M)),
+    )  # fmt: skip

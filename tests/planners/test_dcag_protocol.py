@@ -163,14 +163,17 @@ def test_compiled_orbit_protocol_equals_the_numpy_reference_batched_and_looped(m
         "committed": np.where(rng.random((B, m)) < 0.5, 1.0, -1.0),
         "active": rng.random((B, m)) > 0.1,
     }
-    for opts in ({}, kw, {**kw, "protocol": "independent"}):
+    info = np.linalg.inv(np.where(np.isnan(cov), 100.0 * np.eye(2), cov))
+    info[::5] = 0.0  # singular: the capped margin
+    opts_all = ({}, kw, {**kw, "protocol": "independent"}, {**kw, "cov": None, "info": info})
+    for opts in opts_all:
         ref = priority_filter(prop, pos, head, est, CTX, **opts)
         fast = priority_filter(prop, pos, head, est, CTX, impl="numba", **opts)
         for r, f in zip(ref, fast, strict=True):
             np.testing.assert_array_equal(f, r)
         assert 0.0 < ref[1].mean() < 1.0 or m == 2  # both safe and unsafe runs are covered
         for b in range(0, B, 23):  # one run at a time
-            one = {k: (v[b : b + 1] if k != "protocol" else v) for k, v in opts.items()}
+            one = {k: (v[b : b + 1] if isinstance(v, np.ndarray) else v) for k, v in opts.items()}
             f1 = priority_filter(prop[b : b + 1], pos[b : b + 1], head[b : b + 1],
                                  est[b : b + 1], CTX, impl="numba", **one)  # fmt: skip
             for r, f in zip(fast, f1, strict=True):

@@ -51,15 +51,32 @@ def _wrap_pi(a):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _margin(cov, has_cov, b, lx, ly, k, cap):
+def _covariance(cov, has_cov, info, b, P):
+    """Run ``b``'s covariance into ``P (4,)``: ``cov[b]``, or (``has_cov`` false) the inverse
+    of ``info[b]`` as :func:`aoaswarm.planners.safety.covariance_from_info` (NaN where
+    singular or not finite)."""
+    if has_cov:
+        P[0], P[1], P[2], P[3] = cov[b, 0, 0], cov[b, 0, 1], cov[b, 1, 0], cov[b, 1, 1]
+        return
+    j00, j01, j10, j11 = info[b, 0, 0], info[b, 0, 1], info[b, 1, 0], info[b, 1, 1]
+    det = j00 * j11 - j01 * j10
+    fin = math.isfinite(j00) and math.isfinite(j01) and math.isfinite(j10)
+    if fin and math.isfinite(j11) and det > 0:
+        P[0], P[1], P[2], P[3] = j11 / det, -j01 / det, -j10 / det, j00 / det
+    else:
+        P[0] = P[1] = P[2] = P[3] = np.nan
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _margin(P, use, lx, ly, k, cap):
     """:func:`aoaswarm.planners.safety.estimate_margin` of one line of sight."""
-    if not has_cov:
+    if not use:
         return 0.0
     n = math.sqrt(lx * lx + ly * ly)
     if not n > 0.0:
         n = 1.0
     x, y = lx / n, ly / n
-    var = cov[b, 0, 0] * x * x + (cov[b, 0, 1] + cov[b, 1, 0]) * x * y + cov[b, 1, 1] * y * y
+    var = P[0] * x * x + (P[1] + P[2]) * x * y + P[3] * y * y
     m = k * math.sqrt(max(var, 0.0))
     if math.isfinite(m):
         return min(m, cap)
@@ -86,12 +103,14 @@ def _pair(cxa, cya, ta, sa, ca, cxb, cyb, tb, sb, cb, rho, cosh, c_low, c_high):
 
 @numba.njit(cache=True, error_model="numpy")
 def priority_orbit(
-    u, pos, cur, est, cov, has_cov, committed, has_commit, active, grid, prm, priority,
-    out_u, out_unsafe, out_dir,
+    u, pos, cur, est, cov, has_cov, info, has_info, committed, has_commit, active, grid, prm,
+    priority, out_u, out_unsafe, out_dir,
 ):  # fmt: skip
     """Decisions ``out_u (B, M)``, flags ``out_unsafe (B,)``, directions ``out_dir (B, M)``.
 
-    ``u, cur (B, M)``; ``pos, est (B, M, 2)``; ``cov (B, 2, 2)`` (read if ``has_cov``);
+    ``u, cur (B, M)``; ``pos, est (B, M, 2)``; ``cov (B, 2, 2)`` (read if ``has_cov``), else
+    ``info (B, 2, 2)`` (read if ``has_info``: the covariance is its inverse; neither: no
+    margin);
     ``committed (B, M)`` (read if ``has_commit``); ``active (B, M)`` bool; ``grid (n,)``;
     ``prm`` as :data:`PRM` (the constraints already tightened by the slack); ``priority``:
     false for the independent check.
@@ -114,9 +133,13 @@ def priority_orbit(
     un = np.empty((M, nc))
     known = np.empty(M, dtype=np.int64)
     cont = np.empty(M, dtype=np.int64)
+    P = np.empty(4)
+    use_p = has_cov or has_info
     vs = np.empty(nc)
     ws = np.empty(nc)
     for b in range(B):
+        if use_p:
+            _covariance(cov, has_cov, info, b, P)
         for a in range(M):
             px, py = pos[b, a, 0], pos[b, a, 1]
             ex, ey = est[b, a, 0], est[b, a, 1]
@@ -143,7 +166,7 @@ def priority_orbit(
                 sh[a, c], ch[a, c] = math.sin(ph), math.cos(ph)
                 rx, ry = ox - ex, oy - ey
                 dc = math.sqrt(rx * rx + ry * ry)
-                m = _margin(cov, has_cov, b, rx, ry, k_sig, cap)
+                m = _margin(P, use_p, rx, ry, k_sig, cap)
                 rmin = max(dc - rho, rho * cosh - dc)
                 un[a, c] = max(r_low + m - rmin, 0.0) + max(dc + rho + m - r_high, 0.0)
             if has_commit:
@@ -193,7 +216,8 @@ def warm_up() -> None:
     z = np.zeros((B, M))
     pos = np.array([[[0.0, 0.0], [500.0, 0.0]]])
     priority_orbit(
-        z, pos, z, np.full((B, M, 2), 5000.0), np.zeros((B, 2, 2)), False, z, False,
+        z, pos, z, np.full((B, M, 2), 5000.0), np.zeros((B, 2, 2)), False,
+        np.zeros((B, 2, 2)), False, z, False,
         np.ones((B, M), dtype=np.bool_), np.linspace(-0.2, 0.2, n), np.zeros(len(PRM)), True,
         np.empty((B, M)), np.empty(B, dtype=np.bool_), np.empty((B, M)),
     )  # fmt: skip

@@ -252,9 +252,12 @@ class DCAGPlanner(Planner):
         if isinstance(policy, SetPolicy):
             # agent a pools the UAVs it hears: the active ones other than itself
             heard = None if active is None else np.broadcast_to(active[:, None, :], lp.shape[:3])
-            u = policy.decide_checked(lp, lh, le, heard)
-            if self.safety:
-                u = safety_filter(u, lp, lh, le, context)
+            if self.impl == "numba":
+                u = policy.decide_fast(lp, lh, le, heard, self._sprm if self.safety else None)
+            else:
+                u = policy.decide_checked(lp, lh, le, heard)
+                if self.safety:
+                    u = safety_filter(u, lp, lh, le, context)
         elif self.impl == "numba":
             u = policy.decide_fast(lp, lh, le, self._sprm if self.safety else None)
         else:
@@ -284,7 +287,7 @@ class DCAGPlanner(Planner):
             own_u,
             le,
             context,
-            cov=_safety.covariance_from_info(view.info),
+            info=view.info,
             forecast=fc,
             committed=self._commit,
             active=view.active,
@@ -304,9 +307,12 @@ class DCAGPlanner(Planner):
         runs = np.flatnonzero(~active.all(axis=1))
         sub = (lp[runs], lh[runs], le[runs])
         heard = np.broadcast_to(active[runs, None, :], sub[0].shape[:3])
-        v = self._set_fallback.decide_checked(*sub, heard)
-        if self.safety:
-            v = safety_filter(v, *sub, context)
+        if self.impl == "numba":
+            v = self._set_fallback.decide_fast(*sub, heard, self._sprm if self.safety else None)
+        else:
+            v = self._set_fallback.decide_checked(*sub, heard)
+            if self.safety:
+                v = safety_filter(v, *sub, context)
         u = u.copy()
         u[runs] = v
         return u

@@ -105,6 +105,7 @@ def priority_filter(
     context: PlanningContext,
     *,
     cov=None,
+    info=None,
     forecast: S.WindForecast | None = None,
     committed=None,
     active=None,
@@ -125,6 +126,9 @@ def priority_filter(
         Each agent's own emitter estimate.
     cov : array_like, shape (B, 2, 2), optional
         Estimate covariance (the margin of :func:`~aoaswarm.planners.safety.estimate_margin`).
+    info : array_like, shape (B, 2, 2), optional
+        Instead of ``cov``: the estimator's information, whose inverse is the covariance
+        (:func:`~aoaswarm.planners.safety.covariance_from_info`).
     forecast : WindForecast, optional
         Wind forecast per agent: the outbound fallback; None: calm air, the orbit.
     committed : array_like, shape (B, M), optional
@@ -153,8 +157,11 @@ def priority_filter(
         raise ValueError(f"`protocol` must be one of {', '.join(PROTOCOLS)}, got {protocol!r}")
     if impl == "numba" and forecast is None:
         return _compiled_orbit(
-            headings, positions, own_headings, estimates, context, cov, committed, active, protocol
-        )
+            headings, positions, own_headings, estimates, context, cov, info, committed, active,
+            protocol,
+        )  # fmt: skip
+    if cov is None and info is not None:
+        cov = S.covariance_from_info(info)
     c = context.constraints
     own = np.asarray(positions, dtype=np.float64)
     cur = np.asarray(own_headings, dtype=np.float64)
@@ -208,6 +215,9 @@ def priority_filter(
     return pick, bad.any(axis=-1), direction
 
 
+_ZERO22 = np.zeros((1, 2, 2))
+
+
 @lru_cache(maxsize=16)
 def _kernel_constants(speed, dt, c, n_headings):
     """The candidate grid and the ``prm`` of :func:`._protocol_kernel.priority_orbit`."""
@@ -221,8 +231,8 @@ def _kernel_constants(speed, dt, c, n_headings):
     return grid, prm
 
 
-def _compiled_orbit(headings, positions, own_headings, estimates, context, cov, committed,
-                    active, protocol):  # fmt: skip
+def _compiled_orbit(headings, positions, own_headings, estimates, context, cov, info,
+                    committed, active, protocol):  # fmt: skip
     from . import _protocol_kernel as K
 
     u = np.ascontiguousarray(headings, dtype=np.float64)
@@ -230,7 +240,8 @@ def _compiled_orbit(headings, positions, own_headings, estimates, context, cov, 
     grid, prm = _kernel_constants(context.speed, context.dt, context.constraints,
                                   context.n_headings)  # fmt: skip
     f64 = np.float64
-    cov_a = np.zeros((B, 2, 2)) if cov is None else np.ascontiguousarray(cov, dtype=f64)
+    cov_a = _ZERO22 if cov is None else np.ascontiguousarray(cov, dtype=f64)
+    info_a = _ZERO22 if info is None else np.ascontiguousarray(info, dtype=f64)
     com = np.zeros((B, M)) if committed is None else np.ascontiguousarray(committed, dtype=f64)
     act = np.ones((B, M), bool) if active is None else np.ascontiguousarray(active, dtype=bool)
     out_u, out_unsafe, out_dir = np.empty((B, M)), np.empty(B, dtype=bool), np.empty((B, M))
@@ -241,6 +252,8 @@ def _compiled_orbit(headings, positions, own_headings, estimates, context, cov, 
         np.ascontiguousarray(np.asarray(estimates, dtype=f64)[..., :2]),
         cov_a,
         cov is not None,
+        info_a,
+        info is not None,
         com,
         committed is not None,
         act,

@@ -205,6 +205,7 @@ class SetPolicy:
         self.spec = SetPolicySpec(**{**s, "encoder": tuple(s["encoder"]), "head": tuple(s["head"])})
         self.source = source
         self._off = self.spec.turn_offsets
+        self._dprm = None  # (safety key, packed params of _kernels.decide)
 
     @classmethod
     def load(cls, path, *, threads: int = 1) -> SetPolicy:
@@ -256,8 +257,44 @@ class SetPolicy:
         idx = np.arange(m)
         return np.angle(np.exp(1j * (lh[:, idx, idx] + turn)))
 
+    def decide_fast(self, lp, lh, le, heard=None, safety=None) -> np.ndarray:
+        """Compiled decision for validated views: the features of :mod:`._set_kernel`,
+        onnxruntime, then the decoding and (``safety``: ``(sprm, cand_off)`` of
+        :func:`~.filter.safety_params`) the one-step filter of :func:`._kernels.decide`; the
+        same decisions as :meth:`decide_checked` followed by :func:`~.filter.safety_filter`.
+        """
+        from . import _kernels as K
+        from ._set_kernel import set_features_into
+
+        b, m = lp.shape[:2]
+        own = np.empty((b, m, N_OWN), dtype=np.float32)
+        nbr = np.empty((b, m, max(m - 1, 0), N_NEIGHBOUR), dtype=np.float32)
+        mask = np.empty((b, m, max(m - 1, 0)), dtype=np.float32)
+        use = heard is not None
+        hd = np.ascontiguousarray(heard, dtype=bool) if use else np.ones((1, 1, 1), dtype=bool)
+        set_features_into(lp, lh, le, hd, use, self._kprm, own, nbr, mask)
+        out = self.logits(own.reshape(b * m, N_OWN), nbr.reshape(b * m, m - 1, N_NEIGHBOUR),
+                          mask.reshape(b * m, m - 1)).reshape(b, m, -1)  # fmt: skip
+        cs = np.empty((2, b, m, m))
+        if safety is not None:
+            K.cis_into(lh.reshape(-1), cs[0].reshape(-1), cs[1].reshape(-1))
+        key = None if safety is None else (safety[0].tobytes(), safety[1].tobytes())
+        if self._dprm is None or self._dprm[0] != key:
+            self._dprm = (key, K.decide_params("classes", self._off, self.spec.u_max, safety))
+        u = np.empty((b, m))
+        K.decide(out, lp, lh, le, cs, self._dprm[1], u)
+        return u
+
+    @property
+    def _kprm(self) -> np.ndarray:
+        s = self.spec
+        return np.array([s.r_high, s.r_low, s.c_low, -1.0 / (PROXIMITY_STEPS * s.step)])
+
     def warm_up(self, safety=None) -> None:
+        """One decision on a made-up view (loads onnxruntime and the compiled kernels)."""
         pos = np.array([[[0.0, 0.0], [1000.0, 0.0]]])
         from .features import full_view
 
-        self.decide(*full_view(pos, np.zeros((1, 2)), np.array([[0.0, 5000.0]])))
+        view = check_view(*full_view(pos, np.zeros((1, 2)), np.array([[0.0, 5000.0]])))
+        self.decide_checked(*view)
+        self.decide_fast(*view, safety=safety)

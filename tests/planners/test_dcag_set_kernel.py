@@ -62,9 +62,9 @@ def test_compiled_set_decisions_equal_numpy_batched_and_looped(m):
     for h in (None, heard):
         ref = safety_filter(pol.decide_checked(lp, lh, le, h), lp, lh, le, CTX)
         fast = pol.decide_fast(lp, lh, le, h, sprm)
-        np.testing.assert_allclose(fast, ref, rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(fast, ref)
         bare = pol.decide_fast(lp, lh, le, h, None)
-        np.testing.assert_allclose(bare, pol.decide_checked(lp, lh, le, h), rtol=0, atol=1e-12)
+        np.testing.assert_array_equal(bare, pol.decide_checked(lp, lh, le, h))
         assert np.mean(np.abs(bare - fast) > 1e-9) > 0.01  # the filter acted on some agents
         for b in range(0, 400, 37):
             one = pol.decide_fast(lp[b : b + 1], lh[b : b + 1], le[b : b + 1],

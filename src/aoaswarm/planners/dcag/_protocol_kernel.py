@@ -84,6 +84,12 @@ def _margin(P, use, lx, ly, k, cap):
 
 
 @numba.njit(cache=True, error_model="numpy")
+def _nan_max(a, b):
+    """``np.maximum``: nan if either is nan."""
+    return a if (a >= b or math.isnan(a)) else b
+
+
+@numba.njit(cache=True, error_model="numpy")
 def _pair(cxa, cya, ta, sa, ca, cxb, cyb, tb, sb, cb, rho, cosh, c_low, c_high):
     """Orbit pair violation of :func:`aoaswarm.planners.safety.pair_table`."""
     cx = cxa - cxb
@@ -177,8 +183,9 @@ def priority_orbit(
             known[a] = cont[a]
         bad = False
         for i in range(M):
-            best_c, best_v, best_miss, best_w = 0, np.inf, np.inf, 0.0
+            best_c, best_v, best_miss = 0, np.inf, np.inf
             # the least violation first, then the closest to the proposal within 1e-9
+            any_nan = False
             for c in range(nc):
                 v = un[i, c]
                 w = v
@@ -192,14 +199,22 @@ def priority_orbit(
                         rho, cosh, c_low, c_high,
                     )  # fmt: skip
                     v += pv
-                    w = max(w, pv)
+                    w = _nan_max(w, pv)
                 vs[c], ws[c] = v, w
-                best_v = min(best_v, v)
-            for c in range(nc):
-                if vs[c] <= best_v + 1e-9:
-                    miss = abs(_wrap_pi(cand[i, c] - u[b, i]))
-                    if miss < best_miss:
-                        best_c, best_miss, best_w = c, miss, ws[c]
+                if math.isnan(v):
+                    any_nan = True
+                elif v < best_v:
+                    best_v = v
+            # numpy's semantics: a nan violation makes the minimum nan, nothing is within
+            # 1e-9 of it, and argmin of all-inf takes the first (the proposal); a nan
+            # distance to the proposal wins argmin
+            if not any_nan:
+                for c in range(nc):
+                    if vs[c] <= best_v + 1e-9:
+                        miss = abs(_wrap_pi(cand[i, c] - u[b, i]))
+                        if miss < best_miss or (math.isnan(miss) and not math.isnan(best_miss)):
+                            best_c, best_miss = c, miss
+            best_w = ws[best_c]
             if active[b, i] and best_w > slack:
                 bad = True
             out_u[b, i] = cand[i, best_c]

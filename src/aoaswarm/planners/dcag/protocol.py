@@ -199,7 +199,7 @@ def priority_filter(
         if M > 1:
             others = np.array([j for j in range(M) if j != i])
             pv = S.pair_table(fa, np.full(M - 1, i), known, others, cs)[..., 0]
-            pv = pv * act[:, others, None]  # lost UAVs are out of the checks
+            pv = np.where(act[:, others, None], pv, 0.0)  # lost UAVs are out of the checks
             v, worst = v + pv.sum(axis=1), np.maximum(worst, pv.max(axis=1))
         best = v.min(axis=-1, keepdims=True)
         k = np.argmin(np.where(v <= best + 1e-9, miss[:, i], np.inf), axis=-1)

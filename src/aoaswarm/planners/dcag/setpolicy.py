@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ...core.angles import wrap_pi
 from ...errors import InputError
 from .envelope import Envelope, differences
 from .features import PROXIMITY_STEPS, check_view
@@ -255,7 +256,7 @@ class SetPolicy:
         )
         turn = self._off[np.argmax(out, axis=-1)].reshape(b, m)
         idx = np.arange(m)
-        return np.angle(np.exp(1j * (lh[:, idx, idx] + turn)))
+        return wrap_pi(lh[:, idx, idx] + turn)  # = the compiled decoding, bit for bit
 
     def decide_fast(self, lp, lh, le, heard=None, safety=None) -> np.ndarray:
         """Compiled decision for validated views: the features of :mod:`._set_kernel`,

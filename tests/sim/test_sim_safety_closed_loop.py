@@ -105,8 +105,7 @@ def _id(m, p, o):
 
 
 #: case id -> why it fails on main (module docstring for the numbers)
-KNOWN = {
-}
+KNOWN = {}
 
 
 def _param(key, *values):

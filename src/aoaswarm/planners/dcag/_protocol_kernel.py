@@ -68,8 +68,9 @@ def _covariance(cov, has_cov, info, b, P):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _margin(P, use, lx, ly, k, cap):
-    """:func:`aoaswarm.planners.safety.estimate_margin` of one line of sight."""
+def _sigma(P, use, lx, ly):
+    r""":math:`\sqrt{\ell^T P \ell}` along one line of sight, as
+    :func:`aoaswarm.planners.safety.estimate_margin` with ``k = 1`` (nan: not usable)."""
     if not use:
         return 0.0
     n = math.sqrt(lx * lx + ly * ly)
@@ -77,10 +78,24 @@ def _margin(P, use, lx, ly, k, cap):
         n = 1.0
     x, y = lx / n, ly / n
     var = P[0] * x * x + (P[1] + P[2]) * x * y + P[3] * y * y
-    m = k * math.sqrt(max(var, 0.0))
-    if math.isfinite(m):
-        return min(m, cap)
-    return cap
+    return math.sqrt(max(var, 0.0))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _margins(sig, bad, r_now, k, cap):
+    """(toward R_l, toward R_h): :func:`aoaswarm.planners.safety.near_margin` of ``k sig``
+    and the UAV's range ``r_now``, and ``min(k sig, cap)``; no usable covariance: both
+    ``cap``."""
+    s1 = 1.0 * sig
+    if not math.isfinite(s1):
+        s1 = np.inf
+    ks = k * s1
+    low = r_now if math.isinf(ks) else ks * r_now / (ks + r_now)
+    m = k * sig
+    high = min(m, cap) if math.isfinite(m) else cap
+    if bad:
+        low = cap
+    return low, high
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -144,12 +159,17 @@ def priority_orbit(
     vs = np.empty(nc)
     ws = np.empty(nc)
     for b in range(B):
+        p_bad = False
         if use_p:
             _covariance(cov, has_cov, info, b, P)
+            for q in range(4):
+                p_bad |= not math.isfinite(P[q])
         for a in range(M):
             px, py = pos[b, a, 0], pos[b, a, 1]
             ex, ey = est[b, a, 0], est[b, a, 1]
             dx, dy = ex - px, ey - py
+            qx, qy = px - ex, py - ey
+            r_now = math.sqrt(qx * qx + qy * qy)  # the UAV's range (safety.near_margin)
             h0 = cur[b, a]
             for c in range(nc):
                 if c == 0:
@@ -172,9 +192,9 @@ def priority_orbit(
                 sh[a, c], ch[a, c] = math.sin(ph), math.cos(ph)
                 rx, ry = ox - ex, oy - ey
                 dc = math.sqrt(rx * rx + ry * ry)
-                m = _margin(P, use_p, rx, ry, k_sig, cap)
+                ml, mh = _margins(_sigma(P, use_p, rx, ry), p_bad, r_now, k_sig, cap)
                 rmin = max(dc - rho, rho * cosh - dc)
-                un[a, c] = max(r_low + m - rmin, 0.0) + max(dc + rho + m - r_high, 0.0)
+                un[a, c] = max(r_low + ml - rmin, 0.0) + max(dc + rho + mh - r_high, 0.0)
             if has_commit:
                 s0 = committed[b, a]
             else:  # away from the estimate (safety.fallback_directions of the heading)

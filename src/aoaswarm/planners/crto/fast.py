@@ -22,6 +22,12 @@ collision / comms constraints create, the solver
 
 The result is the lexicographic best over the starts. Deterministic: no random numbers,
 unless ``random_starts`` are requested with an ``rng``.
+
+Two implementations of this algorithm: ``kernel="compiled"`` (the default; numba, one state
+at a time, :mod:`._fast_kernel`) and ``kernel="numpy"`` (vectorized over states and starts,
+the former solver, kept as the reference of the speed benchmark). They share the starts and
+the move rules; they may end in different local optima only where two candidates tie to the
+last bit in the numpy path's batched sums (tested to agree on seeded states).
 """
 
 from __future__ import annotations
@@ -161,9 +167,13 @@ class _Descent:
         return changed
 
 
+KERNELS = ("compiled", "numpy")
+
+
 def solve_fast(
     problem: HeadingProblem,
     *,
+    kernel: str = "compiled",
     spread_starts: int = 3,
     max_sweeps: int = 30,
     max_rounds: int = 4,
@@ -187,6 +197,8 @@ def solve_fast(
     pair_starts : int
         Pair moves are tried from this many of each state's best descents.
     rng : numpy.random.Generator, optional
+    kernel : {"compiled", "numpy"}
+        The numba search (default) or the vectorized numpy one (the reference).
 
     Returns
     -------
@@ -194,7 +206,21 @@ def solve_fast(
     n_evaluations : int
         Criterion evaluations per state (all starts, sweeps and pair moves).
     """
+    if kernel not in KERNELS:
+        raise ValueError(f"`kernel` must be one of {KERNELS}, got {kernel!r}")
     B, M, n = problem.shape
+    if random_starts > 0 and rng is None:
+        raise ValueError("`rng` is required when `random_starts` > 0")
+    if kernel == "compiled":
+        return _solve_compiled(
+            problem,
+            spread_starts=spread_starts,
+            max_sweeps=max_sweeps,
+            max_rounds=max_rounds,
+            random_starts=random_starts,
+            pair_starts=pair_starts,
+            rng=rng,
+        )
     center = np.full((B, M), n // 2, dtype=np.int64)
     jd = _Descent(problem, np.arange(B), center)
     jac1 = jd.best_responses()
@@ -234,3 +260,61 @@ def solve_fast(
     v, f = problem.evaluate(idx)
     j = lex_argmin(v, f)
     return idx[np.arange(B), j], (d.evals + jd.evals) // max(B, 1)
+
+
+def _solve_compiled(
+    problem, *, spread_starts, max_sweeps, max_rounds, random_starts, pair_starts, rng
+):
+    from . import _fast_kernel as kern
+
+    B, M, n = problem.shape
+    starts = np.broadcast_to(_spread_starts(spread_starts, n, M), (B, max(spread_starts, 0), M))
+    if random_starts > 0:
+        starts = np.concatenate([starts, rng.integers(0, n, size=(B, random_starts, M))], axis=1)
+    idx, evals = kern.solve(
+        *_kernel_tables(problem),
+        kern.CRITERIA[problem.criterion],
+        np.ascontiguousarray(starts, dtype=np.int64),
+        int(max_sweeps),
+        int(max_rounds),
+        int(pair_starts),
+    )
+    return idx, int(evals) // max(B, 1)
+
+
+def build_problem(positions, headings, estimate, **kwargs) -> HeadingProblem:
+    """:func:`.base.build_problem` in calm air (``forecast`` None), the tables compiled
+    (:mod:`._tables_kernel`; same tables, tested)."""
+    from . import _tables_kernel
+
+    return _tables_kernel.build_problem(positions, headings, estimate, **kwargs)
+
+
+def evaluate(problem: HeadingProblem, index: np.ndarray):
+    """``(violation, value, max_term)`` of joint choices ``index (B, M)``, compiled.
+
+    The values of :meth:`.base.HeadingProblem.evaluate` and
+    :meth:`~.base.HeadingProblem.max_term` (sums in another order: equal to rounding).
+    """
+    from . import _fast_kernel as kern
+
+    return kern.evaluate(
+        *_kernel_tables(problem),
+        np.ascontiguousarray(index, dtype=np.int64),
+        kern.CRITERIA[problem.criterion],
+    )
+
+
+def _kernel_tables(problem: HeadingProblem):
+    return tuple(
+        np.ascontiguousarray(t)
+        for t in (
+            problem.c,
+            problem.x,
+            problem.y,
+            problem.prior,
+            problem.unary,
+            problem.pair,
+            problem.pair_active,
+        )
+    )

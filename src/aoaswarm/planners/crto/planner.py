@@ -31,7 +31,9 @@ from ..base import Planner, PlanningContext, SwarmView, parse_flag
 from .base import OBJECTIVES, SOLVERS, HeadingSolution, build_problem, lex_better
 from .evolutionary import solve_evolutionary
 from .exhaustive import MAX_JOINT, check_joint, solve_exhaustive
-from .fast import solve_fast
+from .fast import KERNELS, solve_fast
+from .fast import build_problem as build_problem_compiled
+from .fast import evaluate as evaluate_compiled
 
 #: float64 elements of the pair-violation tables held at once (about 64 MiB)
 _TABLE_ELEMENTS = 1 << 23
@@ -39,7 +41,7 @@ _TABLE_ELEMENTS = 1 << 23
 _SOLVER_OPTIONS = {
     "exhaustive": (),
     "evolutionary": ("population", "generations", "elite", "crossover", "mutation"),
-    "fast": ("spread_starts", "max_sweeps", "max_rounds", "random_starts", "pair_starts"),
+    "fast": ("spread_starts", "max_sweeps", "max_rounds", "random_starts", "pair_starts", "kernel"),
 }
 _FLOAT_OPTIONS = ("crossover", "mutation")
 _PLANNER_OPTIONS = (
@@ -79,7 +81,9 @@ def _solver_options(solver: str, options: Mapping | None) -> dict:
                 f"unknown option {key!r} for solver {solver!r}; allowed: "
                 f"{_SOLVER_OPTIONS[solver] or 'none'}"
             )
-        if key in _FLOAT_OPTIONS:
+        if key == "kernel":
+            out[key] = _choice(key, val, KERNELS)
+        elif key in _FLOAT_OPTIONS:
             out[key] = positive_scalar(key, val, allow_zero=True)
         elif key == "random_starts":
             out[key] = 0 if str(val).strip() == "0" else _int(key, val)
@@ -141,7 +145,8 @@ def optimize_headings(
     options : mapping, optional
         Solver settings: evolutionary ``population``, ``generations``, ``elite``,
         ``crossover``, ``mutation``; fast ``spread_starts``, ``max_sweeps``, ``max_rounds``,
-        ``random_starts``, ``pair_starts``.
+        ``random_starts``, ``pair_starts``, ``kernel`` (``"compiled"``: numba tables and
+        search, the default; ``"numpy"``: the vectorized numpy path, the reference).
     safety : bool
         Hold the constraints on each candidate's fallback (:mod:`aoaswarm.planners.safety`):
         the joint choice must leave every UAV and every pair a safe fallback; the least
@@ -235,12 +240,10 @@ def optimize_headings(
     viol = np.zeros(B)
     unsafe = np.zeros(B, dtype=bool)
     n_eval = 0
+    compiled = solver == "fast" and opts.get("kernel", "compiled") == "compiled"
     for lo in range(0, B, step):
         sl = slice(lo, min(lo + step, B))
-        prob = build_problem(
-            p[sl],
-            u[sl],
-            e[sl],
+        table_args = dict(
             speed=context.speed,
             dt=context.dt,
             constraints=context.constraints,
@@ -252,23 +255,40 @@ def optimize_headings(
             variance_term=bool(variance_term),
             safety=bool(safety),
             cov=None if cov is None else cov[sl],
-            forecast=None if forecast is None else forecast.rows(sl),
         )
+        if compiled and forecast is None:  # the same tables, built by numba (fast.py)
+            prob = build_problem_compiled(p[sl], u[sl], e[sl], **table_args)
+        else:
+            prob = build_problem(
+                p[sl],
+                u[sl],
+                e[sl],
+                **table_args,
+                forecast=None if forecast is None else forecast.rows(sl),
+            )
         if solver == "exhaustive":
             ix, n_eval = solve_exhaustive(prob, max_joint=max_joint)
         elif solver == "evolutionary":
             ix, n_eval = solve_evolutionary(prob, rng=rng, **opts)
         else:
             ix, n_eval = solve_fast(prob, rng=rng, **opts)
-        v, f = prob.evaluate(ix)
+        if compiled:
+            v, f, _ = evaluate_compiled(prob, ix)
+        else:
+            v, f = prob.evaluate(ix)
         if continuation is not None:  # the committed fallbacks, one step on
-            vc, fc = prob.evaluate(continuation[sl])
+            if compiled:
+                vc, fc, _ = evaluate_compiled(prob, continuation[sl])
+            else:
+                vc, fc = prob.evaluate(continuation[sl])
             take = lex_better(vc, fc, v, f)
             ix = np.where(take[:, None], continuation[sl], ix)
             v, f = np.where(take, vc, v), np.where(take, fc, f)
+        if safety:
+            worst = evaluate_compiled(prob, ix)[2] if compiled else prob.max_term(ix)
         idx[sl], viol[sl], value[sl] = ix, v, f
         if safety:  # safe = every fallback keeps the limits, within the planning slack
-            unsafe[sl] = prob.max_term(ix) > _safety.SLACK_M
+            unsafe[sl] = worst > _safety.SLACK_M
         heads[sl] = np.take_along_axis(prob.candidates, ix[..., None], axis=-1)[..., 0]
     return HeadingSolution(
         headings=heads.reshape(*batch, M),

@@ -1,0 +1,284 @@
+r"""Compiled copy of the CRTO problem tables in calm air (:func:`.base.build_problem`).
+
+:func:`build_problem` returns the :class:`~.base.HeadingProblem` that
+:func:`.base.build_problem` returns for ``forecast=None``, with the per-candidate geometry
+and the violation tables computed in two numba kernels instead of ~100 small numpy
+operations (the information terms still come from
+:func:`aoaswarm.core.fisher.coefficients`, any noise model). The numpy builder and
+:mod:`aoaswarm.planners.safety` stay the reference: a test compares every table with
+theirs, so a change of the formulas there makes it fail until this copy follows.
+
+Without safety (the paper's one-step constraints, eqs. 40-43), for the next positions
+:math:`p_{ij}`: unary :math:`\max(R_l - r_{ij}, 0) + \max(r_{ij} - R_h, 0)`, pair
+:math:`\max(c_l - d, 0) + \max(d - c_h, 0)` of the distance of the two next positions,
+computed only for the pairs whose current distance is within :math:`2 v_0 T` of a limit
+(the others are 0).
+
+With safety, the calm orbit of :mod:`aoaswarm.planners.safety` against the limits
+tightened by the slack: turn direction :math:`s` (extreme candidates keep their turn, the
+others turn away from the estimate), circle centre
+:math:`c = p_{ij} + \rho\, e(h + s(\frac\pi2 + \frac\theta2))`, vertex phase
+:math:`\varphi_0 = h - s(\frac\pi2 - \frac\theta2)`, estimate margin
+:math:`m = \min(3\sqrt{\ell^T P \ell}, m_{cap})` along :math:`\ell = c - \hat x`,
+range violation :math:`\max(R_l + m - \max(\|\ell\| - \rho, \rho\cos\frac\theta2 - \|\ell\|),
+0) + \max(\|\ell\| + \rho + m - R_h, 0)`, and the pair tables of the orbit bounds (same /
+opposite turns, see :mod:`aoaswarm.planners.safety`) for the pairs whose discs holding all
+candidates' circles can break a limit.
+"""
+
+from __future__ import annotations
+
+import numba
+import numpy as np
+
+from ...core import fisher
+from .. import safety as _safety
+from .base import HeadingProblem
+
+_JIT = {"cache": True, "error_model": "numpy", "nogil": True}
+_TWO_PI = 2.0 * np.pi
+
+
+@numba.njit(**_JIT)
+def _wrap_pi(a):
+    """:func:`aoaswarm.core.angles.wrap_pi` of one angle (numpy's floor-mod semantics)."""
+    w = np.pi - np.mod(np.pi - a, _TWO_PI)
+    if w <= -np.pi:
+        w += _TWO_PI
+    return w
+
+
+@numba.njit(**_JIT)
+def _geometry(p, u, e, off, step, cand, nxt, on_top):
+    """Candidates ``cand (B, M, n)``, next positions ``nxt (B, M, n, 2)``; a next position
+    exactly on the estimate is marked in ``on_top`` and shifted by 1 m in ``flat``."""
+    B, M, n = cand.shape
+    flat = np.empty((B, M * n, 2))
+    for b in range(B):
+        for i in range(M):
+            for j in range(n):
+                h = _wrap_pi(u[b, i] + off[j])
+                cand[b, i, j] = h
+                qx = p[b, i, 0] + step * np.cos(h)
+                qy = p[b, i, 1] + step * np.sin(h)
+                nxt[b, i, j, 0] = qx
+                nxt[b, i, j, 1] = qy
+                dx, dy = qx - e[b, 0], qy - e[b, 1]
+                top = dx * dx + dy * dy == 0.0
+                on_top[b, i * n + j] = top
+                flat[b, i * n + j, 0] = qx + 1.0 if top else qx
+                flat[b, i * n + j, 1] = qy + 1.0 if top else qy
+    return flat
+
+
+@numba.njit(**_JIT)
+def _plain_tables(p, nxt, e, reach, r_low, r_high, c_low, c_high, unary, pair):
+    """One-step violation tables (module docstring, without safety)."""
+    B, M, n, _ = nxt.shape
+    for b in range(B):
+        for i in range(M):
+            for j in range(n):
+                dx, dy = nxt[b, i, j, 0] - e[b, 0], nxt[b, i, j, 1] - e[b, 1]
+                r = np.sqrt(dx * dx + dy * dy)
+                unary[b, i, j] = max(r_low - r, 0.0) + max(r - r_high, 0.0)
+        for i in range(M - 1):
+            for k in range(i + 1, M):
+                gx, gy = p[b, i, 0] - p[b, k, 0], p[b, i, 1] - p[b, k, 1]
+                now = np.sqrt(gx * gx + gy * gy)
+                if not (now - reach < c_low or now + reach > c_high):
+                    continue
+                for s in range(n):
+                    for t in range(n):
+                        dx = nxt[b, i, s, 0] - nxt[b, k, t, 0]
+                        dy = nxt[b, i, s, 1] - nxt[b, k, t, 1]
+                        d = np.sqrt(dx * dx + dy * dy)
+                        v = max(c_low - d, 0.0) + max(d - c_high, 0.0)
+                        pair[b, i, k, s, t] = v
+                        pair[b, k, i, t, s] = v
+
+
+@numba.njit(**_JIT)
+def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, unary, pair):
+    """Calm-orbit fallback tables (module docstring, with safety); ``lim`` = (u_max, r_low,
+    r_high, c_low, c_high) already tightened by the slack."""
+    B, M, n = cand.shape
+    u_max, r_low, r_high, c_low, c_high = lim[0], lim[1], lim[2], lim[3], lim[4]
+    cosh = np.cos(0.5 * u_max)
+    cx = np.empty((M, n))
+    cy = np.empty((M, n))
+    turn = np.empty((M, n))
+    sh = np.empty((M, n))
+    ch = np.empty((M, n))
+    mx = np.empty(M)
+    my = np.empty(M)
+    rad = np.empty(M)
+    two_rho = 2.0 * rho
+    for b in range(B):
+        for i in range(M):
+            ex, ey = e[b, 0] - p[b, i, 0], e[b, 1] - p[b, i, 1]
+            for j in range(n):
+                h = cand[b, i, j]
+                if np.abs(off[j]) >= u_max * (1.0 - 1e-9):
+                    s = np.sign(off[j])
+                else:
+                    s = -1.0 if np.cos(h) * ey - np.sin(h) * ex > 0 else 1.0
+                turn[i, j] = s
+                a = h + s * (0.5 * np.pi + 0.5 * u_max)
+                qx = nxt[b, i, j, 0] + rho * np.cos(a)
+                qy = nxt[b, i, j, 1] + rho * np.sin(a)
+                cx[i, j], cy[i, j] = qx, qy
+                half = 0.5 * (h - s * (0.5 * np.pi - 0.5 * u_max))
+                sh[i, j], ch[i, j] = np.sin(half), np.cos(half)
+                lx, ly = qx - e[b, 0], qy - e[b, 1]
+                dc = np.sqrt(lx * lx + ly * ly)
+                m = 0.0
+                if has_cov:
+                    nn = dc if dc > 0 else 1.0
+                    ux, uy = lx / nn, ly / nn
+                    var = (
+                        cov[b, 0, 0] * ux * ux
+                        + (cov[b, 0, 1] + cov[b, 1, 0]) * ux * uy
+                        + cov[b, 1, 1] * uy * uy
+                    )
+                    # numpy's maximum propagates NaN (no usable covariance): margin cap
+                    m = k_sigma * np.sqrt(var if var > 0.0 or var != var else 0.0)
+                    m = min(m, cap) if np.isfinite(m) else cap
+                rmin = max(dc - rho, rho * cosh - dc)
+                unary[b, i, j] = max(r_low + m - rmin, 0.0) + max(dc + rho + m - r_high, 0.0)
+            # the disc holding every candidate's circle
+            sx, sy = 0.0, 0.0
+            for j in range(n):
+                sx += cx[i, j]
+                sy += cy[i, j]
+            mx[i], my[i] = sx / n, sy / n
+            r = 0.0
+            for j in range(n):
+                dx, dy = cx[i, j] - mx[i], cy[i, j] - my[i]
+                r = max(r, np.sqrt(dx * dx + dy * dy))
+            rad[i] = r + rho
+        for i in range(M - 1):
+            for k in range(i + 1, M):
+                dx, dy = mx[i] - mx[k], my[i] - my[k]
+                d = np.sqrt(dx * dx + dy * dy)
+                r = rad[i] + rad[k]
+                if not (d - r < c_low or d + r > c_high):
+                    continue
+                for s in range(n):
+                    sa, ca = sh[i, s], ch[i, s]
+                    for t in range(n):
+                        sb, cb = sh[k, t], ch[k, t]
+                        dx = cx[i, s] - cx[k, t]
+                        dy = cy[i, s] - cy[k, t]
+                        dist = np.sqrt(dx * dx + dy * dy)
+                        if turn[i, s] == turn[k, t]:
+                            amp = two_rho * np.abs(sa * cb - ca * sb)
+                            dmin = max(dist - amp, amp * cosh - dist)
+                            dmax = dist + amp
+                        else:
+                            proj = -(sa * cb + ca * sb) * dx + (ca * cb - sa * sb) * dy
+                            along = max(np.abs(proj) - two_rho, 0.0)
+                            dmin = np.sqrt(max(dist * dist - proj * proj, 0.0) + along * along)
+                            dmax = dist + two_rho
+                        v = max(c_low - dmin, 0.0) + max(dmax - c_high, 0.0)
+                        pair[b, i, k, s, t] = v
+                        pair[b, k, i, t, s] = v
+
+
+@numba.njit(**_JIT)
+def _active(pair):
+    B, M = pair.shape[0], pair.shape[1]
+    n = pair.shape[3]
+    act = np.zeros((B, M, M), dtype=np.bool_)
+    for b in range(B):
+        for i in range(M):
+            for k in range(M):
+                if i == k:
+                    continue
+                for s in range(n):
+                    for t in range(n):
+                        if pair[b, i, k, s, t] > 0.0:
+                            act[b, i, k] = True
+                            break
+                    if act[b, i, k]:
+                        break
+    return act
+
+
+def build_problem(
+    positions,
+    headings,
+    estimate,
+    *,
+    speed: float,
+    dt: float,
+    constraints,
+    noise,
+    samples: int,
+    n_headings: int,
+    criterion: str,
+    prior_info=None,
+    variance_term: bool = True,
+    safety: bool = False,
+    cov=None,
+) -> HeadingProblem:
+    """:func:`.base.build_problem` for ``forecast=None`` (same arguments), compiled."""
+    p = np.ascontiguousarray(positions, dtype=np.float64)
+    e = np.ascontiguousarray(estimate, dtype=np.float64)
+    u = np.ascontiguousarray(headings, dtype=np.float64)
+    B, M, _ = p.shape
+    n = n_headings
+    c0 = constraints
+    off = np.linspace(-c0.u_max, c0.u_max, n) if n > 1 else np.zeros(1)
+    cand = np.empty((B, M, n))
+    nxt = np.empty((B, M, n, 2))
+    on_top = np.empty((B, M * n), dtype=np.bool_)
+    flat = _geometry(p, u, e, off, float(speed * dt), cand, nxt, on_top)
+    _, _, c, d, cos2, sin2 = fisher.coefficients(
+        flat, e, noise, samples=samples, variance_term=variance_term, check=False
+    )
+    x, y = d * cos2, d * sin2
+    if on_top.any():
+        c, x, y = (np.where(on_top, 0.0, t) for t in (c, x, y))
+    c, x, y = (t.reshape(B, M, n) for t in (c, x, y))
+    prior = np.zeros((B, 3))
+    if prior_info is not None:
+        J0 = np.asarray(prior_info, dtype=np.float64)
+        prior[:, 0] = J0[:, 0, 0] + J0[:, 1, 1]
+        prior[:, 1] = J0[:, 0, 0] - J0[:, 1, 1]
+        prior[:, 2] = J0[:, 0, 1] + J0[:, 1, 0]
+    unary = np.empty((B, M, n))
+    pair = np.zeros((B, M, M, n, n))
+    if safety:
+        lim = _safety.with_slack(c0)
+        has_cov = cov is not None
+        cv = np.ascontiguousarray(cov, dtype=np.float64) if has_cov else np.zeros((1, 2, 2))
+        offsets = np.pi - np.mod(np.pi - off, _TWO_PI)  # wrap_pi(0 + off), as the reference
+        _orbit_tables(
+            p,
+            cand,
+            nxt,
+            e,
+            np.where(offsets <= -np.pi, offsets + _TWO_PI, offsets),
+            cv,
+            has_cov,
+            np.array([lim.u_max, lim.r_low, lim.r_high, lim.c_low, lim.c_high]),
+            _safety.turn_radius(speed, dt, lim.u_max),
+            float(_safety.K_SIGMA),
+            float(_safety.MARGIN_CAP_M),
+            unary,
+            pair,
+        )
+    else:
+        _plain_tables(
+            p,
+            nxt,
+            e,
+            2.0 * speed * dt,
+            float(c0.r_low),
+            float(c0.r_high),
+            float(c0.c_low),
+            float(c0.c_high),
+            unary,
+            pair,
+        )
+    return HeadingProblem(cand, c, x, y, prior, unary, pair, _active(pair), criterion)

@@ -10,7 +10,10 @@ one criterion evaluation and ``deg(i)`` table look-ups:
           V_i(j) = \rho_{ij} + \sum_{k \ne i} \pi_{ik}(j, s_k),
 
 and a move is taken only when it is strictly better lexicographically (violation, then
-criterion; ties to the lowest index). A pair move of ``(i, k)`` scans all :math:`n^2`
+criterion; ties to the lowest index). Violations that agree to a relative
+:data:`VIOLATION_RTOL` tie: the same real violation summed in two orders differs in the
+last bits (e.g. a pair's symmetric entries), and the criterion decides between them; an
+exact 0 (feasible) ties only with 0. A pair move of ``(i, k)`` scans all :math:`n^2`
 candidates of the pair with the other UAVs fixed. The sums are recomputed from the tables
 after every accepted move (no drift from incremental updates).
 
@@ -28,6 +31,9 @@ CRITERIA = {"trace": 0, "det": 1, "max_eig": 2}
 
 SINGULAR_RTOL = 1e-12  # = aoaswarm.core.fisher.SINGULAR_RTOL (kept here: numba's cache)
 _BIG = np.finfo(np.float64).max
+#: relative difference of two violations [m] below which they tie: rounding of sums of
+#: the same terms in another order (~1e-16 per term), far below any physical difference
+VIOLATION_RTOL = 1e-11
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 
@@ -54,10 +60,17 @@ def _key(f):
 
 @numba.njit(**_JIT)
 def _better(v1, f1, v0, f0):
-    """Strictly lexicographically smaller ``(v1, f1) < (v0, f0)`` (inf criteria made finite)."""
-    if v1 < v0:
+    """Strictly lexicographically smaller ``(v1, f1) < (v0, f0)`` (inf criteria made finite).
+
+    Violations within a relative :data:`VIOLATION_RTOL` of each other are a tie (the same
+    violation summed in another order; 0 only ties with 0), decided by the criterion.
+    """
+    tol = VIOLATION_RTOL * max(v0, v1)
+    if v1 < v0 - tol:
         return True
-    return v1 == v0 and _key(f1) < _key(f0)
+    if v1 > v0 + tol:
+        return False
+    return _key(f1) < _key(f0)
 
 
 @numba.njit(**_JIT)
@@ -192,10 +205,53 @@ def _pair_moves(c, x, y, prior, un, pair, act, idx, code):
 
 
 @numba.njit(**_JIT)
-def solve(c, x, y, prior, un, pair, act, code, starts, max_sweeps, max_rounds, pair_starts):
+def _run_starts(cs, xs, ys, ps, us, qs, ac, rows, code, max_sweeps, max_rounds, pair_starts):
+    """Descend from every row of ``rows (R, M)`` (in place), then rounds of pair moves from
+    the best ``pair_starts`` rows; returns ``(best row, its violation, criterion, evals)``."""
+    R, M = rows.shape
+    rv = np.empty(R)
+    rf = np.empty(R)
+    evals = 0
+    uav_pair = False
+    for i in range(M):
+        for k in range(M):
+            if ac[i, k]:
+                uav_pair = True
+    for r in range(R):
+        evals += _descend(cs, xs, ys, ps, us, qs, ac, rows[r], code, max_sweeps)
+        rv[r], rf[r] = total(cs, xs, ys, ps, us, qs, ac, rows[r], code)
+    if uav_pair:
+        for _ in range(max_rounds):
+            # pair moves from the best `pair_starts` descents (lexicographic order)
+            taken = np.zeros(R, dtype=np.bool_)
+            any_changed = False
+            for _p in range(min(pair_starts, R)):
+                best = -1
+                for r in range(R):
+                    if not taken[r] and (best < 0 or _better(rv[r], rf[r], rv[best], rf[best])):
+                        best = r
+                taken[best] = True
+                ch, e = _pair_moves(cs, xs, ys, ps, us, qs, ac, rows[best], code)
+                evals += e
+                if ch:
+                    any_changed = True
+                    evals += _descend(cs, xs, ys, ps, us, qs, ac, rows[best], code, max_sweeps)
+                    rv[best], rf[best] = total(cs, xs, ys, ps, us, qs, ac, rows[best], code)
+            if not any_changed:
+                break
+    best = 0
+    for r in range(1, R):
+        if _better(rv[r], rf[r], rv[best], rf[best]):
+            best = r
+    return best, rv[best], rf[best], evals
+
+
+@numba.njit(**_JIT)
+def solve(c, x, y, prior, un, pair, act, code, starts, max_sweeps, max_rounds, pair_starts, rescue):
     """Fast solver over a batch: ``c, x, y, un (B, M, n)``, ``prior (B, 3)``,
     ``pair (B, M, M, n, n)``, ``act (B, M, M)``, extra ``starts (B, R, M)`` after the five
-    structured ones (straight, two Jacobi steps, both extreme turns).
+    structured ones (straight, two Jacobi steps, both extreme turns); ``rescue (Q, M)``:
+    starts run only where the best of those still violates a constraint.
 
     Returns ``(index (B, M), evaluations per state summed over the batch)``.
     """
@@ -205,16 +261,10 @@ def solve(c, x, y, prior, un, pair, act, code, starts, max_sweeps, max_rounds, p
     out = np.empty((B, M), dtype=np.int64)
     evals = 0
     rows = np.empty((R, M), dtype=np.int64)
-    rv = np.empty(R)
-    rf = np.empty(R)
+    extra = np.empty((rescue.shape[0], M), dtype=np.int64)
     S = np.empty(3)
     for s in range(B):
         cs, xs, ys, ps, us, qs, ac = c[s], x[s], y[s], prior[s], un[s], pair[s], act[s]
-        uav_pair = False
-        for i in range(M):
-            for k in range(M):
-                if ac[i, k]:
-                    uav_pair = True
         # structured starts: straight ahead, two Jacobi best-response steps, extreme turns
         for i in range(M):
             rows[0, i] = n // 2
@@ -229,33 +279,19 @@ def solve(c, x, y, prior, un, pair, act, code, starts, max_sweeps, max_rounds, p
         for r in range(starts.shape[1]):
             for i in range(M):
                 rows[R0 + r, i] = starts[s, r, i]
-        for r in range(R):
-            evals += _descend(cs, xs, ys, ps, us, qs, ac, rows[r], code, max_sweeps)
-            rv[r], rf[r] = total(cs, xs, ys, ps, us, qs, ac, rows[r], code)
-        if uav_pair:
-            for _ in range(max_rounds):
-                # pair moves from the best `pair_starts` descents (lexicographic order)
-                taken = np.zeros(R, dtype=np.bool_)
-                any_changed = False
-                for _p in range(min(pair_starts, R)):
-                    best = -1
-                    for r in range(R):
-                        if not taken[r] and (best < 0 or _better(rv[r], rf[r], rv[best], rf[best])):
-                            best = r
-                    taken[best] = True
-                    ch, e = _pair_moves(cs, xs, ys, ps, us, qs, ac, rows[best], code)
-                    evals += e
-                    if ch:
-                        any_changed = True
-                        evals += _descend(cs, xs, ys, ps, us, qs, ac, rows[best], code, max_sweeps)
-                        rv[best], rf[best] = total(cs, xs, ys, ps, us, qs, ac, rows[best], code)
-                if not any_changed:
-                    break
-        best = 0
-        for r in range(1, R):
-            if _better(rv[r], rf[r], rv[best], rf[best]):
-                best = r
+        best, bv, bf, e = _run_starts(
+            cs, xs, ys, ps, us, qs, ac, rows, code, max_sweeps, max_rounds, pair_starts
+        )
+        evals += e
         out[s] = rows[best]
+        if bv > 0.0 and extra.shape[0] > 0:
+            extra[:] = rescue
+            b2, v2, f2, e = _run_starts(
+                cs, xs, ys, ps, us, qs, ac, extra, code, max_sweeps, max_rounds, pair_starts
+            )
+            evals += e
+            if _better(v2, f2, bv, bf):
+                out[s] = extra[b2]
     return out, evals
 
 

@@ -10,8 +10,16 @@ central node would, by each solver. Reported per (M, solver):
   uncontended core would take);
 - ``gap``: mean relative criterion excess :math:`f/f^\star - 1` over the reference
   :math:`f^\star`, the exhaustive optimum where :math:`n^M` is within ``max_joint``, else the
-  best of the fast solver with many random restarts and a long GA run (``reference``
-  says which); ``gap_max`` is the worst state. The exhaustive solver's own gap is 0.
+  exact branch and bound of :mod:`.bnb` (``reference`` says which); ``inf`` where the
+  solver's violation exceeds the reference's (violations within a relative 1e-9 tie);
+  ``gap_max`` is the worst state. The exhaustive solver's own gap is 0.
+
+Solver ``"fast"`` is the planner's default (compiled tables and search); ``"fast_numpy"`` the
+same algorithm on the numpy path (``options={"kernel": "numpy"}``, the solver before the
+compiled one), timed in the same run: its rows carry ``speedup`` = its CPU time / the
+compiled one's (median over the states). Every row is measured both on the paper's one-step
+constraints (``safety`` false) and on the planner's default safe problem (``safety`` true:
+the calm-air fallback tables of :mod:`aoaswarm.planners.safety`, no estimate margin).
 
 Usage::
 
@@ -36,6 +44,9 @@ from ..base import PlanningContext
 from .base import SOLVERS
 from .exhaustive import joint_size
 from .planner import optimize_headings
+
+#: solvers of the benchmark: the planner's, plus the fast solver's numpy path
+BENCH_SOLVERS = (*SOLVERS, "fast_numpy")
 
 #: largest joint space the benchmark enumerates (31 headings: M <= 5, about 1 s per state)
 BENCH_MAX_JOINT = 30_000_000
@@ -80,15 +91,25 @@ def _time_one(fn, repeats: int) -> tuple[float, float, object]:
 
 
 def _relative_gap(sol, ref) -> np.ndarray:
-    """Criterion excess over the reference; ``inf`` where the solution violates more."""
-    worse_v = sol.violation > ref.violation * (1 + 1e-9) + 1e-9
+    """Criterion excess over the reference; ``inf`` where the solution violates more
+    (violations within a relative 1e-9 tie: the same sum in another order)."""
+    worse_v = sol.violation > ref.violation * (1 + 1e-9)
     return np.where(worse_v, np.inf, sol.value / ref.value - 1.0)
+
+
+def _solve(args, solver, *, rng, max_joint, safety):
+    if solver == "fast_numpy":
+        return optimize_headings(
+            *args, solver="fast", options={"kernel": "numpy"}, max_joint=max_joint, safety=safety
+        )
+    return optimize_headings(*args, solver=solver, rng=rng, max_joint=max_joint, safety=safety)
 
 
 def bench_crto(
     *,
     uavs=range(2, 9),
-    solvers=SOLVERS,
+    solvers=BENCH_SOLVERS,
+    safety=(False, True),
     n_headings: int = 31,
     states: int = 10,
     exhaustive_states: int = 3,
@@ -104,8 +125,10 @@ def bench_crto(
     uavs : iterable of int
         Swarm sizes M.
     solvers : iterable of str
-        Any of ``"exhaustive"``, ``"evolutionary"``, ``"fast"``; exhaustive runs only where
-        :math:`n^M \\le` ``max_joint``.
+        Any of ``"exhaustive"``, ``"evolutionary"``, ``"fast"``, ``"fast_numpy"``; exhaustive
+        runs only where :math:`n^M \\le` ``max_joint``.
+    safety : iterable of bool
+        Problems measured: one-step constraints (False), safe fallbacks (True).
     n_headings : int
         Candidates per UAV.
     states, exhaustive_states : int
@@ -122,76 +145,92 @@ def bench_crto(
     Returns
     -------
     dict
-        ``{"crto": [{"uavs", "solver", "decision_time_s", "decision_cpu_s", "gap",
-        "gap_max", "reference", "states", "n_headings"}, ...]}``.
+        ``{"crto": [{"uavs", "solver", "safety", "decision_time_s", "decision_cpu_s", "gap",
+        "gap_max", "reference", "states", "n_headings"[, "speedup"]}, ...]}``.
     """
     sizes = parse_uavs(uavs)
     solvers = list(solvers)
     for s in solvers:
-        if s not in SOLVERS:
-            raise InputError(f"`solvers` entries must be among {SOLVERS}, got {s!r}")
+        if s not in BENCH_SOLVERS:
+            raise InputError(f"`solvers` entries must be among {BENCH_SOLVERS}, got {s!r}")
+    safeties = [bool(x) for x in np.atleast_1d(safety)]
     n = positive_int("n_headings", n_headings)
     S = positive_int("states", states)
     ctx = bench_context(n)
     rows = []
     for M in sizes:
-        rng = np.random.default_rng([seed, M])
-        exact = joint_size(n, M) <= max_joint
-        n_states = min(S, positive_int("exhaustive_states", exhaustive_states)) if exact else S
-        pos, head, est = bench_states(rng, n_states, M)
-        timings: dict[str, list[float]] = {s: [] for s in solvers}
-        cpu: dict[str, list[float]] = {s: [] for s in solvers}
-        sols: dict[str, list] = {s: [] for s in solvers}
-        refs = []
-        for b in range(n_states):
-            args = (pos[b : b + 1], head[b : b + 1], est[b : b + 1], ctx)
-            for s in solvers:
-                if s == "exhaustive" and not exact:
-                    continue
-                reps = 1 if s == "exhaustive" else repeats
-                ga_rng = np.random.default_rng([seed, M, b])
-                t, c, sol = _time_one(
-                    lambda s=s, g=ga_rng, a=args: optimize_headings(
-                        *a, solver=s, rng=g, max_joint=max_joint
-                    ),
-                    reps,
-                )
-                timings[s].append(t)
-                cpu[s].append(c)
-                sols[s].append(sol)
-            if exact:
-                ref = (
-                    sols["exhaustive"][-1]
-                    if "exhaustive" in solvers
-                    else optimize_headings(*args, solver="exhaustive", max_joint=max_joint)
-                )
-            else:
-                ref = _best_of_restarts(args, np.random.default_rng([seed, M, b, 1]))
-            refs.append(ref)
-        for s in solvers:
-            if not timings[s]:
-                continue
-            gaps = np.array([_relative_gap(x, r)[0] for x, r in zip(sols[s], refs, strict=True)])
-            rows.append(
-                {
-                    "uavs": M,
-                    "solver": s,
-                    "decision_time_s": float(np.median(timings[s])),
-                    "decision_cpu_s": float(np.median(cpu[s])),
-                    "gap": float(np.mean(gaps)),
-                    "gap_max": float(np.max(gaps)),
-                    "reference": "exhaustive" if exact else "best_of_restarts",
-                    "states": len(timings[s]),
-                    "n_headings": n,
-                }
+        for safe in safeties:
+            new = _bench_size(
+                M, safe, solvers, n, S, exhaustive_states, repeats, max_joint, seed, ctx
             )
-            if progress is not None:
-                r = rows[-1]
+            rows.extend(new)
+            for r in new if progress is not None else ():
                 progress(
-                    f"crto M={M} {s}: {r['decision_time_s']:.3g} s, gap {r['gap']:.2e} "
-                    f"(vs {r['reference']}, {r['states']} states)"
+                    f"crto M={M} {r['solver']} safety={safe}: {r['decision_cpu_s']:.3g} s CPU, "
+                    f"gap {r['gap']:.2e} (vs {r['reference']}, {r['states']} states)"
                 )
     return {"crto": rows}
+
+
+def _bench_size(M, safe, solvers, n, S, exhaustive_states, repeats, max_joint, seed, ctx):
+    """The rows of one swarm size and problem (see :func:`bench_crto`)."""
+    rng = np.random.default_rng([seed, M])
+    exact = joint_size(n, M) <= max_joint
+    n_states = min(S, positive_int("exhaustive_states", exhaustive_states)) if exact else S
+    pos, head, est = bench_states(rng, n_states, M)
+    cpu: dict[str, list[float]] = {s: [] for s in solvers}
+    wall: dict[str, list[float]] = {s: [] for s in solvers}
+    sols: dict[str, list] = {s: [] for s in solvers}
+    refs = []
+    for b in range(n_states):
+        args = (pos[b : b + 1], head[b : b + 1], est[b : b + 1], ctx)
+        for s in solvers:
+            if s == "exhaustive" and not exact:
+                continue
+            reps = 1 if s == "exhaustive" else repeats
+            ga_rng = np.random.default_rng([seed, M, b])
+            t, c, sol = _time_one(
+                lambda s=s, g=ga_rng, a=args: _solve(a, s, rng=g, max_joint=max_joint, safety=safe),
+                reps,
+            )
+            wall[s].append(t)
+            cpu[s].append(c)
+            sols[s].append(sol)
+        if exact:
+            refs.append(
+                sols["exhaustive"][-1]
+                if "exhaustive" in solvers
+                else optimize_headings(*args, solver="exhaustive", max_joint=max_joint, safety=safe)
+            )
+        else:
+            from .bnb import reference_solution
+
+            refs.append(reference_solution(*args, safety=safe))
+    rows = []
+    for s in solvers:
+        if not wall[s]:
+            continue
+        gaps = np.array([_relative_gap(x, r)[0] for x, r in zip(sols[s], refs, strict=True)])
+        rows.append(
+            {
+                "uavs": M,
+                "solver": s,
+                "safety": safe,
+                "decision_time_s": float(np.median(wall[s])),
+                "decision_cpu_s": float(np.median(cpu[s])),
+                "gap": float(np.mean(gaps)),
+                "gap_max": float(np.max(gaps)),
+                "reference": "exhaustive" if exact else "branch_and_bound",
+                "states": len(wall[s]),
+                "n_headings": n,
+            }
+        )
+    by = {r["solver"]: r for r in rows}
+    if "fast" in by and "fast_numpy" in by:  # the same states in the same run
+        by["fast_numpy"]["speedup"] = float(
+            np.median(np.array(cpu["fast_numpy"]) / np.array(cpu["fast"]))
+        )
+    return rows
 
 
 def parse_uavs(value) -> list[int]:
@@ -228,13 +267,3 @@ def crto_benchmark(*, uavs="2..8", quick: bool = False, **kwargs) -> list[dict]:
         kwargs = {**opts, **kwargs}
         uavs = "2..4" if uavs == "2..8" else uavs
     return bench_crto(uavs=parse_uavs(uavs), **kwargs)["crto"]
-
-
-def _best_of_restarts(args, rng: np.random.Generator):
-    """Reference where exhaustive is infeasible: best of 256 random CD starts and a long GA."""
-    a = optimize_headings(*args, solver="fast", rng=rng, options={"random_starts": 256})
-    b = optimize_headings(
-        *args, solver="evolutionary", rng=rng, options={"population": 200, "generations": 300}
-    )
-    better = (b.violation < a.violation) | ((b.violation == a.violation) & (b.value < a.value))
-    return b if bool(better[0]) else a

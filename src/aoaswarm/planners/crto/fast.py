@@ -179,6 +179,7 @@ def solve_fast(
     max_rounds: int = 4,
     random_starts: int = 0,
     pair_starts: int = 2,
+    rescue_starts: int = 40,
     rng: np.random.Generator | None = None,
 ) -> tuple[np.ndarray, int]:
     """Coordinate descent with restarts and pair moves (see the module docstring).
@@ -196,6 +197,9 @@ def solve_fast(
         Extra uniformly random starts (needs ``rng``); used for reference solutions.
     pair_starts : int
         Pair moves are tried from this many of each state's best descents.
+    rescue_starts : int
+        Compiled kernel only: further spread starts, run only for states whose best
+        descent still violates a constraint (a feasibility rescue; 0 = off).
     rng : numpy.random.Generator, optional
     kernel : {"compiled", "numpy"}
         The numba search (default) or the vectorized numpy one (the reference).
@@ -219,6 +223,7 @@ def solve_fast(
             max_rounds=max_rounds,
             random_starts=random_starts,
             pair_starts=pair_starts,
+            rescue_starts=rescue_starts,
             rng=rng,
         )
     center = np.full((B, M), n // 2, dtype=np.int64)
@@ -263,12 +268,22 @@ def solve_fast(
 
 
 def _solve_compiled(
-    problem, *, spread_starts, max_sweeps, max_rounds, random_starts, pair_starts, rng
+    problem,
+    *,
+    spread_starts,
+    max_sweeps,
+    max_rounds,
+    random_starts,
+    pair_starts,
+    rescue_starts,
+    rng,
 ):
     from . import _fast_kernel as kern
 
     B, M, n = problem.shape
     starts = np.broadcast_to(_spread_starts(spread_starts, n, M), (B, max(spread_starts, 0), M))
+    # rescue starts: further spread points (after the first ones), only where infeasible
+    rescue = _spread_starts(spread_starts + rescue_starts, n, M)[spread_starts:]
     if random_starts > 0:
         starts = np.concatenate([starts, rng.integers(0, n, size=(B, random_starts, M))], axis=1)
     idx, evals = kern.solve(
@@ -278,6 +293,7 @@ def _solve_compiled(
         int(max_sweeps),
         int(max_rounds),
         int(pair_starts),
+        np.ascontiguousarray(rescue, dtype=np.int64),
     )
     return idx, int(evals) // max(B, 1)
 

@@ -41,7 +41,15 @@ _TABLE_ELEMENTS = 1 << 23
 _SOLVER_OPTIONS = {
     "exhaustive": (),
     "evolutionary": ("population", "generations", "elite", "crossover", "mutation"),
-    "fast": ("spread_starts", "max_sweeps", "max_rounds", "random_starts", "pair_starts", "kernel"),
+    "fast": (
+        "spread_starts",
+        "max_sweeps",
+        "max_rounds",
+        "random_starts",
+        "pair_starts",
+        "rescue_starts",
+        "kernel",
+    ),
 }
 _FLOAT_OPTIONS = ("crossover", "mutation")
 _PLANNER_OPTIONS = (
@@ -85,7 +93,7 @@ def _solver_options(solver: str, options: Mapping | None) -> dict:
             out[key] = _choice(key, val, KERNELS)
         elif key in _FLOAT_OPTIONS:
             out[key] = positive_scalar(key, val, allow_zero=True)
-        elif key == "random_starts":
+        elif key in ("random_starts", "rescue_starts"):
             out[key] = 0 if str(val).strip() == "0" else _int(key, val)
         else:
             out[key] = _int(key, val)
@@ -145,8 +153,9 @@ def optimize_headings(
     options : mapping, optional
         Solver settings: evolutionary ``population``, ``generations``, ``elite``,
         ``crossover``, ``mutation``; fast ``spread_starts``, ``max_sweeps``, ``max_rounds``,
-        ``random_starts``, ``pair_starts``, ``kernel`` (``"compiled"``: numba tables and
-        search, the default; ``"numpy"``: the vectorized numpy path, the reference).
+        ``random_starts``, ``pair_starts``, ``rescue_starts``, ``kernel`` (``"compiled"``:
+        numba tables and search, the default; ``"numpy"``: the vectorized numpy path, the
+        reference).
     safety : bool
         Hold the constraints on each candidate's fallback (:mod:`aoaswarm.planners.safety`):
         the joint choice must leave every UAV and every pair a safe fallback; the least

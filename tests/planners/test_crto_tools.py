@@ -15,7 +15,7 @@ from aoaswarm.plots.crto import plot_decision_times
 
 @pytest.fixture(scope="module")
 def small_bench():
-    # exhaustive only at M = 2 (11^2 = 121 <= max_joint = 200), reference restarts at M = 3
+    # exhaustive only at M = 2 (11^2 = 121 <= max_joint = 200), branch and bound at M = 3
     return bench_crto(uavs=[2, 3], n_headings=11, states=2, repeats=1, max_joint=200)
 
 
@@ -34,9 +34,23 @@ def test_bench_structure(small_bench):
         assert r["decision_time_s"] > 0.0 and np.isfinite(r["decision_time_s"])
         assert 0.0 < r["decision_cpu_s"] < 10.0
         assert 0.0 <= r["gap"] <= r["gap_max"]
-        assert r["reference"] == ("exhaustive" if r["uavs"] == 2 else "best_of_restarts")
+        assert r["reference"] == ("exhaustive" if r["uavs"] == 2 else "branch_and_bound")
+        assert r["safety"] is False
     ex = next(r for r in rows if r["solver"] == "exhaustive")
     assert ex["gap"] == 0.0
+
+
+def test_cli_bench_rows_time_both_fast_paths_on_both_problems():
+    from aoaswarm.planners.crto.bench import crto_benchmark
+
+    rows = crto_benchmark(uavs="3", n_headings=11, states=2, repeats=1, max_joint=200)
+    got = {(r["solver"], r["safety"]) for r in rows}
+    assert got == {(s, b) for s in ("evolutionary", "fast", "fast_numpy") for b in (False, True)}
+    for r in rows:
+        assert r["reference"] == "branch_and_bound"
+        assert r["gap"] == 0.0 or r["solver"] == "evolutionary"
+        if r["solver"] == "fast_numpy":
+            assert r["speedup"] > 0.0 and np.isfinite(r["speedup"])
 
 
 def test_bench_rejects_unknown_solver():
@@ -89,5 +103,6 @@ def test_bench_cli_quick_json(capsys):
     out = json.loads(capsys.readouterr().out)
     rows = out["crto"]
     assert {r["uavs"] for r in rows} == {2, 3, 4}
-    assert {r["solver"] for r in rows} == {"exhaustive", "evolutionary", "fast"}
+    assert {r["solver"] for r in rows} == {"exhaustive", "evolutionary", "fast", "fast_numpy"}
+    assert {r["safety"] for r in rows} == {False, True}
     assert all(isinstance(r["decision_time_s"], float) for r in rows)

@@ -112,11 +112,14 @@ def _best_move(c, x, y, un, pair, act, idx, S, i, code):
     b2 = S[2] - y[i, si]
     bj, bv, bf = -1, np.inf, np.inf
     vc, fc = np.inf, np.inf
+    vv = un[i].copy()  # + the pair terms, column by column (same order of sums per j)
+    for k in range(M):
+        if k != i and act[i, k]:
+            col = idx[k]
+            for j in range(n):
+                vv[j] += pair[i, k, j, col]
     for j in range(n):
-        v = un[i, j]
-        for k in range(M):
-            if k != i and act[i, k]:
-                v += pair[i, k, j, idx[k]]
+        v = vv[j]
         f = criterion(b0 + c[i, j], b1 + x[i, j], b2 + y[i, j], code)
         if bj < 0 or _better(v, f, bv, bf):
             bj, bv, bf = j, v, f

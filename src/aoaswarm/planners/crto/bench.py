@@ -108,8 +108,8 @@ def _solve(args, solver, *, rng, max_joint, safety):
 def bench_crto(
     *,
     uavs=range(2, 9),
-    solvers=BENCH_SOLVERS,
-    safety=(False, True),
+    solvers=SOLVERS,
+    safety=(False,),
     n_headings: int = 31,
     states: int = 10,
     exhaustive_states: int = 3,
@@ -128,7 +128,8 @@ def bench_crto(
         Any of ``"exhaustive"``, ``"evolutionary"``, ``"fast"``, ``"fast_numpy"``; exhaustive
         runs only where :math:`n^M \\le` ``max_joint``.
     safety : iterable of bool
-        Problems measured: one-step constraints (False), safe fallbacks (True).
+        Problems measured: one-step constraints (False), safe fallbacks (True). ``aoaswarm
+        bench crto`` measures both, with ``solvers`` = :data:`BENCH_SOLVERS`.
     n_headings : int
         Candidates per UAV.
     states, exhaustive_states : int
@@ -258,7 +259,8 @@ def parse_uavs(value) -> list[int]:
 
 
 def crto_benchmark(*, uavs="2..8", quick: bool = False, **kwargs) -> list[dict]:
-    """Registry entry (``aoaswarm bench crto``): the rows of :func:`bench_crto`.
+    """Registry entry (``aoaswarm bench crto``): the rows of :func:`bench_crto`, every solver
+    of :data:`BENCH_SOLVERS`, safety off and on.
 
     ``quick``: M = 2..4, 11 headings, two states, one repetition (a smoke test).
     """
@@ -266,4 +268,5 @@ def crto_benchmark(*, uavs="2..8", quick: bool = False, **kwargs) -> list[dict]:
         opts = {"n_headings": 11, "states": 2, "exhaustive_states": 2, "repeats": 1}
         kwargs = {**opts, **kwargs}
         uavs = "2..4" if uavs == "2..8" else uavs
+    kwargs = {"solvers": BENCH_SOLVERS, "safety": (False, True), **kwargs}
     return bench_crto(uavs=parse_uavs(uavs), **kwargs)["crto"]

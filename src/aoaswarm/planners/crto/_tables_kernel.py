@@ -19,11 +19,13 @@ tightened by the slack: turn direction :math:`s` (extreme candidates keep their 
 others turn away from the estimate), circle centre
 :math:`c = p_{ij} + \rho\, e(h + s(\frac\pi2 + \frac\theta2))`, vertex phase
 :math:`\varphi_0 = h - s(\frac\pi2 - \frac\theta2)`, estimate margin
-:math:`m = \min(3\sqrt{\ell^T P \ell}, m_{cap})` along :math:`\ell = c - \hat x`,
-range violation :math:`\max(R_l + m - \max(\|\ell\| - \rho, \rho\cos\frac\theta2 - \|\ell\|),
-0) + \max(\|\ell\| + \rho + m - R_h, 0)`, and the pair tables of the orbit bounds (same /
-opposite turns, see :mod:`aoaswarm.planners.safety`) for the pairs whose discs holding all
-candidates' circles can break a limit.
+:math:`m_h = \min(3\sigma, m_{cap})`, :math:`\sigma = \sqrt{\ell^T P \ell}` along
+:math:`\ell = c - \hat x`, toward :math:`R_l` the near-side margin :math:`1/m_l = 1/(3\sigma) +
+1/r` (:math:`r` the UAV's range now; :math:`m_{cap}` where the covariance is not finite),
+range violation :math:`\max(R_l + m_l - \max(\|\ell\| - \rho, \rho\cos\frac\theta2 -
+\|\ell\|), 0) + \max(\|\ell\| + \rho + m_h - R_h, 0)`, and the pair tables of the orbit
+bounds (same / opposite turns, see :mod:`aoaswarm.planners.safety`) for the pairs whose discs
+holding all candidates' circles can break a limit.
 """
 
 from __future__ import annotations
@@ -114,8 +116,16 @@ def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, un
     rad = np.empty(M)
     two_rho = 2.0 * rho
     for b in range(B):
+        bad = has_cov and not (
+            np.isfinite(cov[b, 0, 0])
+            and np.isfinite(cov[b, 0, 1])
+            and np.isfinite(cov[b, 1, 0])
+            and np.isfinite(cov[b, 1, 1])
+        )
         for i in range(M):
             ex, ey = e[b, 0] - p[b, i, 0], e[b, 1] - p[b, i, 1]
+            rx, ry = p[b, i, 0] - e[b, 0], p[b, i, 1] - e[b, 1]
+            rng_i = np.sqrt(rx**2 + ry**2)  # the UAV's range now (the near margin's r)
             for j in range(n):
                 h = cand[b, i, j]
                 if np.abs(off[j]) >= u_max * (1.0 - 1e-9):
@@ -131,7 +141,7 @@ def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, un
                 sh[i, j], ch[i, j] = np.sin(half), np.cos(half)
                 lx, ly = qx - e[b, 0], qy - e[b, 1]
                 dc = np.sqrt(lx * lx + ly * ly)
-                m = 0.0
+                m, sig = 0.0, 0.0  # toward R_h (capped k sigma); sigma along the sight line
                 if has_cov:
                     nn = dc if dc > 0 else 1.0
                     ux, uy = lx / nn, ly / nn
@@ -141,10 +151,18 @@ def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, un
                         + cov[b, 1, 1] * uy * uy
                     )
                     # numpy's maximum propagates NaN (no usable covariance): margin cap
-                    m = k_sigma * np.sqrt(var if var > 0.0 or var != var else 0.0)
+                    sig = np.sqrt(var if var > 0.0 or var != var else 0.0)
+                    m = k_sigma * sig
                     m = min(m, cap) if np.isfinite(m) else cap
+                    if not np.isfinite(sig):
+                        sig = np.inf
+                # toward R_l: the near-side margin 1/m = 1/(k sigma) + 1/r (safety_margin)
+                ks = k_sigma * sig
+                low = rng_i if np.isinf(ks) else ks * rng_i / (ks + rng_i)
+                if bad:
+                    low = cap
                 rmin = max(dc - rho, rho * cosh - dc)
-                unary[b, i, j] = max(r_low + m - rmin, 0.0) + max(dc + rho + m - r_high, 0.0)
+                unary[b, i, j] = max(r_low + low - rmin, 0.0) + max(dc + rho + m - r_high, 0.0)
             # the disc holding every candidate's circle
             sx, sy = 0.0, 0.0
             for j in range(n):

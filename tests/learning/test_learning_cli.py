@@ -58,3 +58,17 @@ def test_bad_input_is_one_line_and_status_2(argv, match, capsys, tmp_path, monke
     assert main(argv) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and match in err[0]
+
+
+def test_dataset_labels_with_the_safe_crto_unless_told(tmp_path, capsys):
+    from aoaswarm.planners.dcag.envelope import NO_LABEL_SAFETY, SAFE_LABELS
+
+    got = {}
+    for flag in ([], ["--unsafe-labels"]):
+        data = tmp_path / f"d{len(flag)}.parquet"
+        args = ["dataset", "--uavs", "2", "--samples", "40", "--out", str(data), "--seed", "4"]
+        assert main([*args, *flag, "--spot-check", "0", "--quiet"]) == 0
+        capsys.readouterr()
+        got[bool(flag)] = HeadingDataset.load(data).metadata
+    assert got[False]["label_safety"] == SAFE_LABELS and got[False]["config"]["safety"]
+    assert got[True]["label_safety"] == NO_LABEL_SAFETY and not got[True]["config"]["safety"]

@@ -73,9 +73,10 @@ def test_chunks_in_any_order_equal_the_serial_dataset():
 
 
 def test_labels_are_crto_optimal_on_the_grid():
-    """The fast CRTO labels equal a brute-force search of the joint grid (and the spot check
-    in the metadata says so)."""
-    cfg = DatasetConfig(n_uavs=2, n_samples=60, seed=3, chunk_size=60, spot_check=10)
+    """The fast (one-step, ``safety=False``) CRTO labels equal a brute-force search of the
+    joint grid (and the spot check in the metadata says so); the safe labels:
+    ``test_safe_labels.py``."""
+    cfg = DatasetConfig(n_uavs=2, n_samples=60, seed=3, chunk_size=60, spot_check=10, safety=False)
     ds = generate_dataset(cfg, CTX)
     best, val, _ = exhaustive_labeller(ds.positions, ds.headings, ds.estimates, CTX)
     same = np.all(np.abs(wrap_pi(best - ds.labels)) < 1e-9, axis=-1)

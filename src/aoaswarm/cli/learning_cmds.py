@@ -42,6 +42,11 @@ def register(subparsers) -> None:
         action="store_true",
         help="paper-style labels: best heading over the full circle (for --mode paper)",
     )
+    d.add_argument(
+        "--unsafe-labels",
+        action="store_true",
+        help="label with the paper's one-step CRTO (default: the safe CRTO; envelope safety none)",
+    )
     add_scaleout_options(
         d, resume_help="continue an interrupted run from the finished chunks kept in OUT.chunks/"
     )
@@ -117,6 +122,7 @@ def run_dataset(args) -> int:
         solver=args.solver,
         spot_check=args.spot_check,
         turn_limited=not args.no_turn_limit,
+        safety=not args.unsafe_labels,
     )
     out = Path(args.out)
     if out.parent and not out.parent.exists():

@@ -3,7 +3,8 @@
 Called by :mod:`aoaswarm.planners.dcag.auto`.
 
 :func:`train_for_envelope` labels a dataset with CRTO for the envelope (the scenario's planning
-context, criterion, objective, variance term), trains the improved-mode network (Adam) and
+context, criterion, objective, variance term, label safety: the safe CRTO unless the
+envelope asks for the one-step CRTO's labels), trains the improved-mode network (Adam) and
 writes ONNX + JSON metadata to the cache path. Before it starts it prints one line with its
 sizes and an estimate of the time: the labelling rate measured on a small probe chunk of the
 same envelope, and the training rate recorded by the bundled M = 2 model's own training on
@@ -20,7 +21,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from ..errors import InputError
-from ..planners.dcag.envelope import DEFAULT_LABEL_SAFETY, Envelope, differences
+from ..planners.dcag.envelope import NO_LABEL_SAFETY, SAFE_LABELS, Envelope, differences
 from ..planners.dcag.policy import bundled_model_path
 from ..planners.dcag.spec import PolicySpec
 from .dataset import DatasetConfig, generate_chunk, generate_dataset
@@ -62,10 +63,11 @@ def train_for_envelope(envelope: Envelope, context, path, *, training, progress=
     """
     from .train import TrainConfig, train
 
-    if envelope.safety != DEFAULT_LABEL_SAFETY:
+    labellers = {SAFE_LABELS: True, NO_LABEL_SAFETY: False}  # label safety -> safety flag
+    if envelope.safety not in labellers:
         raise InputError(
             f"label_safety: no labeller for safety margins {envelope.safety!r} "
-            f"(available: {DEFAULT_LABEL_SAFETY!r})"
+            f"(available: {', '.join(repr(k) for k in labellers)})"
         )
     m = int(envelope.n_uavs)
     cfg = DatasetConfig(
@@ -76,6 +78,7 @@ def train_for_envelope(envelope: Envelope, context, path, *, training, progress=
         objective=envelope.objective,
         criterion=envelope.criterion,
         variance_term=envelope.variance_term,
+        safety=labellers[envelope.safety],
         spot_check=0,
     )
     label_s, train_s = estimate_seconds(cfg, context, training.epochs)

@@ -3,8 +3,10 @@
     python -m aoaswarm.learning.bundle            # writes src/aoaswarm/models/*.onnx + *.json
     python -m aoaswarm.learning.bundle --out-dir DIR --quick   # small, for a smoke test
 
-For M = 2 and 3 it draws a CRTO-labelled dataset (the paper's envelope, fixed seeds), trains
-with Adam and exports:
+For M = 2 and 3 it draws a CRTO-labelled dataset (the paper's envelope, fixed seeds; the
+improved mode's labels are the *safe* CRTO's, :class:`~aoaswarm.learning.dataset.DatasetConfig`
+``safety``; the paper mode's the full-circle labels, which have no fallback), trains with Adam
+and exports:
 
 - ``dcag_m{M}.onnx``: the default, improved mode (classification over the candidate turns,
   rotation-invariant sin/cos features with current headings), labels under the turn limit;
@@ -41,12 +43,16 @@ SAMPLES = {("improved", 2): 80000, ("improved", 3): 60000, ("paper", 2): 30000, 
 #: 1.004, 1.45e6/s; 64 x 64: 1.09 / 1.05 deg, 0.983 / 0.986, 1.83e6/s. The default 64 x 64
 #: keeps the closed loop within 1 % and makes the batched decision 1.75x faster.
 HIDDEN: dict[tuple[str, int], tuple[int, ...]] = {}
-GENERATIONS = 40
+#: Adam epochs per kind. The improved mode's safe-CRTO labels (2026-12-17) are harder to learn
+#: than the one-step labels (where the safety layer changes the label, 13-14 % of the UAV rows,
+#: the 40-epoch M = 2 net deviates 2.9 deg): 40 epochs gave held-out 1.34 / 1.30 deg (M = 2)
+#: and 2.56-2.78 deg (M = 3), so it trains longer
+GENERATIONS = {"improved": 80, "paper": 40}
 SEED = 2019
 
 
 def build(
-    out_dir, *, uavs=(2, 3), kinds=("improved", "paper"), quick=False, progress=True
+    out_dir, *, uavs=(2, 3), kinds=("improved", "paper"), quick=False, progress=True, command=None
 ) -> list[dict]:
     """Make the bundled models; returns one summary per model."""
     from .train import TrainConfig, train
@@ -65,7 +71,7 @@ def build(
             if (kind, m) in HIDDEN:
                 spec_kw = {**spec_kw, "hidden": HIDDEN[kind, m]}
             spec = PolicySpec.from_context(m, context, mode=mode, **spec_kw)
-            tcfg = TrainConfig(generations=2 if quick else GENERATIONS, seed=SEED, **tr_kw)
+            tcfg = TrainConfig(generations=2 if quick else GENERATIONS[kind], seed=SEED, **tr_kw)
             t0 = time.perf_counter()
             res = train(ds, spec, tcfg, progress=progress)
             t_train = time.perf_counter() - t0
@@ -76,7 +82,9 @@ def build(
                 "seconds": t_data,
             }
             meta["training"]["seconds"] = t_train
-            meta["command"] = "python -m aoaswarm.learning.bundle" + (" --quick" if quick else "")
+            meta["command"] = command or (
+                "python -m aoaswarm.learning.bundle" + (" --quick" if quick else "")
+            )
             path = save_policy(out_dir / name.format(m=m), res.weights, spec, meta)
             summary = {
                 "model": str(path),
@@ -108,7 +116,11 @@ def main(argv=None) -> int:
     bad = [k for k in kinds if k not in RECIPES]
     if bad:
         p.error(f"--kinds: unknown {bad}; valid: {', '.join(RECIPES)}")
-    build(a.out_dir, uavs=uavs, kinds=kinds, quick=a.quick, progress=not a.quiet)
+    opts = [f"--{k}" for k in ("quick",) if a.quick]
+    opts += [f"--uavs {a.uavs}"] if a.uavs != "2,3" else []
+    opts += [f"--kinds {a.kinds}"] if a.kinds != "improved,paper" else []
+    cmd = " ".join(["python -m aoaswarm.learning.bundle", *opts])
+    build(a.out_dir, uavs=uavs, kinds=kinds, quick=a.quick, progress=not a.quiet, command=cmd)
     return 0
 
 

@@ -32,6 +32,7 @@ from ..core.angles import wrap_pi
 from ..dynamics.constraints import Constraints, pair_distances
 from ..errors import InputError
 from ..planners.base import PlanningContext
+from ..planners.dcag.envelope import NO_LABEL_SAFETY, SAFE_LABELS
 from .heading_dataset import (  # noqa: F401  (re-exported: the dataset API)
     PARQUET_KEY,
     HeadingDataset,
@@ -81,6 +82,21 @@ class DatasetConfig:
     full_circle_headings : int
     variance_term : bool
         Labels with the range-dependent variance information in :math:`J` (default true).
+    safety : bool
+        True (default): the labels are the *safe* CRTO's (``optimize_headings(safety=True)``,
+        what :class:`~aoaswarm.planners.crto.CRTOPlanner` flies): only joint headings that
+        keep every UAV's and pair's fallback orbit inside the limits tightened by
+        :data:`~aoaswarm.planners.safety.SLACK_M`, least fallback violation where none does.
+        The estimate margin of a labelled state is **0**: its emitter is known exactly (the
+        configuration is emitter-centred, the estimate *is* the emitter), so there is no
+        estimate covariance to widen it by; the labels are "what the safe CRTO does when it
+        knows where the emitter is". The flown policy gets the margin of its own estimate
+        from the DCAG safety filters at run time (:mod:`aoaswarm.planners.dcag.filter`),
+        as the CRTO planner gets it from its covariance. Calm air: the labeller has no wind
+        forecast, so the fallback is the orbit. Paper-style labels (``turn_limited=False``)
+        are never safe (the fallback is defined on the turn-limited grid): their
+        :attr:`label_safety` is ``"none"``. False: the one-step CRTO of the paper (labels
+        of the models before the safe planners).
     """
 
     n_uavs: int
@@ -97,6 +113,7 @@ class DatasetConfig:
     turn_limited: bool = True
     full_circle_headings: int = 73
     variance_term: bool = True
+    safety: bool = True
 
     def __post_init__(self):
         object.__setattr__(self, "n_uavs", positive_int("n_uavs", self.n_uavs))
@@ -120,6 +137,17 @@ class DatasetConfig:
         n = positive_int("full_circle_headings", self.full_circle_headings)
         object.__setattr__(self, "full_circle_headings", n)
         object.__setattr__(self, "variance_term", bool(self.variance_term))
+        object.__setattr__(self, "safety", bool(self.safety))
+
+    @property
+    def safe_labels(self) -> bool:
+        """The labels are the safe CRTO's (``safety`` and turn-limited labels)."""
+        return self.safety and self.turn_limited
+
+    @property
+    def label_safety(self) -> str:
+        """The ``safety`` field of these labels' envelope (:mod:`.envelope` of DCAG)."""
+        return SAFE_LABELS if self.safe_labels else NO_LABEL_SAFETY
 
     def label_context(self, context: PlanningContext) -> PlanningContext:
         """The context the labeller sees (turn limit lifted for paper-style labels)."""
@@ -209,9 +237,13 @@ def sample_configurations(
 
 
 def crto_labeller(
-    *, solver="fast", objective="instantaneous", criterion="trace", variance_term=True
+    *, solver="fast", objective="instantaneous", criterion="trace", variance_term=True, safety=True
 ) -> Labeller:
-    """Labeller calling :func:`aoaswarm.planners.crto.optimize_headings`."""
+    """Labeller calling :func:`aoaswarm.planners.crto.optimize_headings`.
+
+    ``safety``: the safe CRTO (fallback checks, no estimate margin: ``cov=None``, and no wind
+    forecast; see :class:`DatasetConfig`).
+    """
     from ..planners.crto import optimize_headings
 
     def label(positions, headings, estimate, context, rng):
@@ -225,6 +257,9 @@ def crto_labeller(
             solver=solver,
             variance_term=variance_term,
             rng=rng,
+            safety=bool(safety),
+            cov=None,
+            forecast=None,
         )
         return sol.headings, sol.value, sol.feasible
 
@@ -279,6 +314,7 @@ def generate_chunk(
             objective=config.objective,
             criterion=config.criterion,
             variance_term=config.variance_term,
+            safety=config.safe_labels,
         )
     lctx = config.label_context(context)
     t0 = time.perf_counter()
@@ -295,6 +331,7 @@ def generate_chunk(
                 objective=config.objective,
                 criterion=config.criterion,
                 variance_term=config.variance_term,
+                safety=config.safe_labels,
             )
         ref_h, ref_v, _ = reference(pos[:n_check], head[:n_check], est[:n_check], lctx, rng)
         same = np.all(np.abs(wrap_pi(np.asarray(ref_h) - labels[:n_check])) < 1e-9, axis=-1)
@@ -333,6 +370,7 @@ def assemble_chunks(
         "kind": "aoaswarm-dcag-dataset",
         "n_uavs": config.n_uavs,
         "config": config.to_dict(),
+        "label_safety": config.label_safety,
         "context": context_to_dict(context),
         "emitter": [0.0, 0.0],
         "package_version": __version__,

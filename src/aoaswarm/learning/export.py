@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError
-from ..planners.dcag.envelope import DEFAULT_LABEL_SAFETY, Envelope
+from ..planners.dcag.envelope import NO_LABEL_SAFETY, Envelope
 from ..planners.dcag.spec import (
     FORMAT_VERSION,
     KIND,
@@ -68,7 +68,8 @@ def dataset_envelope(metadata: dict, *, size_independent: bool = False) -> Envel
         criterion=cfg.get("criterion", "trace"),
         objective=cfg.get("objective", "instantaneous"),
         variance_term=cfg.get("variance_term", True),
-        safety=cfg.get("label_safety", DEFAULT_LABEL_SAFETY),
+        # datasets made before the safe labeller say nothing: the one-step CRTO's labels
+        safety=metadata.get("label_safety", cfg.get("label_safety", NO_LABEL_SAFETY)),
     )
     return env
 

@@ -249,11 +249,31 @@ def main(argv=None) -> int:
     p.add_argument("--epochs", type=int, default=40)
     p.add_argument("--pooling", default="mean+max", choices=("mean", "max", "sum", "mean+max"))
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--lr", type=float, default=5e-3, help="Adam learning rate (cosine decay)")
+    p.add_argument("--batch", type=int, default=1024, help="rows per minibatch")
+    p.add_argument("--encoder", default="64,64", help="per-neighbour encoder widths")
+    p.add_argument("--head", default="64,64", help="decision head widths")
+    p.add_argument(
+        "--configs", default="", help="use the first N configurations of each set, e.g. 6000,5000"
+    )
     a = p.parse_args(argv)
     train_sets = [HeadingDataset.load(x) for x in a.data]
-    spec = SetPolicySpec.from_context(train_sets[0].context(), pooling=a.pooling)
+    if a.configs:
+        limits = [int(v) for v in a.configs.split(",")]
+        if len(limits) != len(train_sets):
+            p.error(f"--configs: {len(limits)} numbers for {len(train_sets)} training sets")
+        train_sets = [
+            ds.subset(np.arange(min(n, ds.n_configs)))
+            for ds, n in zip(train_sets, limits, strict=True)
+        ]
+    widths = lambda text: tuple(int(v) for v in text.split(","))  # noqa: E731
+    spec = SetPolicySpec.from_context(
+        train_sets[0].context(), pooling=a.pooling, encoder=widths(a.encoder), head=widths(a.head)
+    )
     t0 = time.perf_counter()
-    model, hist = train_set_policy(spec, train_sets, epochs=a.epochs, seed=a.seed)
+    model, hist = train_set_policy(
+        spec, train_sets, epochs=a.epochs, lr=a.lr, batch=a.batch, seed=a.seed
+    )
     secs = time.perf_counter() - t0
     held = {}
     for x in a.test:
@@ -265,6 +285,10 @@ def main(argv=None) -> int:
         training={
             "epochs": a.epochs,
             "seed": a.seed,
+            "lr": a.lr,
+            "batch": a.batch,
+            "configs": {str(ds.n_uavs): ds.n_configs for ds in train_sets},
+            "history": hist,
             "seconds": secs,
             "final_loss": hist[-1]["loss"],
             "rows": {str(ds.n_uavs): ds.n_configs * ds.n_uavs for ds in train_sets},

@@ -21,10 +21,29 @@ import math
 from dataclasses import asdict, dataclass, fields
 
 from ...errors import InputError
+from ..safety import SLACK_M
 
 NOISE_MODELS = ("range", "constant")
-#: what the labels of today's CRTO labeller carry as safety margins
-DEFAULT_LABEL_SAFETY = "none"
+#: ``safety`` of labels made by the one-step CRTO of the paper (no fallback check): the models
+#: before the safe planners, and the paper mode's full-circle labels
+NO_LABEL_SAFETY = "none"
+#: ``safety`` of labels made by the safe CRTO (:class:`aoaswarm.learning.dataset.DatasetConfig`
+#: ``safety=True``): every UAV's and pair's fallback orbit inside the limits tightened by the
+#: planning slack; estimate margin 0 (a labelled state's emitter is known exactly), calm air.
+#: Of the safety layer's settings only the slack and the fallback change these labels (the
+#: k-sigma factor and cap of the estimate margin act on a covariance the labels do not have),
+#: so the string names those; a change of either makes older models an envelope mismatch
+SAFE_LABELS = f"safe-crto(orbit fallback, slack {SLACK_M:g} m, estimate margin 0 m)"
+#: what the bundled models' labeller carries, and what a DCAG planner asks for by default
+DEFAULT_LABEL_SAFETY = SAFE_LABELS
+#: label safety of each policy mode when the planner is not told (``label_safety=None``):
+#: the paper mode imitates the paper's full-circle labels, which have no fallback
+MODE_LABEL_SAFETY = {"paper": NO_LABEL_SAFETY}
+
+
+def wanted_label_safety(mode: str | None) -> str:
+    """The label safety a DCAG planner asks of a policy of ``mode`` by default."""
+    return MODE_LABEL_SAFETY.get(mode, DEFAULT_LABEL_SAFETY)
 
 
 @dataclass(frozen=True)
@@ -56,7 +75,8 @@ class Envelope:
         CRTO criterion (``trace``, ``det``, ``max_eig``) and objective (``instantaneous``,
         ``accumulated``).
     safety : str
-        The labeller's safety margins (``"none"``: plain one-step CRTO).
+        The labeller's safety margins: :data:`SAFE_LABELS` (the safe CRTO, the default) or
+        :data:`NO_LABEL_SAFETY` (``"none"``: the paper's one-step CRTO).
     """
 
     n_uavs: int | None
@@ -76,7 +96,7 @@ class Envelope:
     variance_term: bool
     criterion: str = "trace"
     objective: str = "instantaneous"
-    safety: str = DEFAULT_LABEL_SAFETY
+    safety: str = NO_LABEL_SAFETY  # metadata that does not say: labelled before the safe CRTO
 
     def __post_init__(self):
         if self.noise not in NOISE_MODELS:

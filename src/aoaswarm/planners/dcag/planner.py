@@ -39,7 +39,7 @@ from .. import safety as _safety
 from ..base import Planner, PlanningContext, SwarmView, parse_flag
 from ..crto.base import OBJECTIVES
 from .auto import AutoTraining, auto_policy
-from .envelope import DEFAULT_LABEL_SAFETY, Envelope
+from .envelope import Envelope, wanted_label_safety
 from .features import check_view, full_view
 from .filter import _cis, safety_filter, safety_params
 from .policy import BUNDLED, DCAGPolicy, bundled_model_path, bundled_policy, check_impl
@@ -86,7 +86,10 @@ class DCAGPlanner(Planner):
         labels depend on; default true).
     criterion, objective, variance_term, label_safety
         The CRTO decision the policy should imitate (part of the envelope; defaults: the
-        CRTO planner's ``trace``, ``instantaneous``, ``true`` and the labeller's margins).
+        CRTO planner's ``trace``, ``instantaneous``, ``true``; ``label_safety`` None: the safe
+        CRTO's labels, :data:`~.envelope.SAFE_LABELS`, or ``"none"`` for a paper-mode model,
+        whose full-circle labels have no fallback; a model labelled by the one-step CRTO
+        flies only with ``label_safety=none``).
     cache_dir : path, optional
         ``model=auto`` cache folder (default :func:`.auto.cache_dir`).
     auto_samples, auto_epochs, auto_seed : int
@@ -118,7 +121,7 @@ class DCAGPlanner(Planner):
         criterion: str = "trace",
         objective: str = "instantaneous",
         variance_term=True,
-        label_safety: str = DEFAULT_LABEL_SAFETY,
+        label_safety: str | None = None,
         cache_dir=None,
         auto_samples=20000,
         auto_epochs=30,
@@ -151,7 +154,7 @@ class DCAGPlanner(Planner):
         self.criterion = _choice("criterion", criterion, CRITERIA)
         self.objective = _choice("objective", objective, OBJECTIVES)
         self.variance_term = parse_flag("variance_term", variance_term)
-        self.label_safety = str(label_safety)
+        self.label_safety = None if label_safety is None else str(label_safety)
         self.cache_dir = cache_dir
         self.training = AutoTraining(
             samples=_int("auto_samples", auto_samples),
@@ -185,8 +188,17 @@ class DCAGPlanner(Planner):
             criterion=self.criterion,
             objective=self.objective,
             variance_term=self.variance_term,
-            safety=self.label_safety,
+            safety=self._label_safety(),
         )
+
+    def _label_safety(self) -> str:
+        """``label_safety`` asked for; default: the safe CRTO's labels, the paper's one-step
+        labels for the paper mode (:func:`~.envelope.wanted_label_safety`)."""
+        if self.label_safety is not None:
+            return self.label_safety
+        spec = getattr(self._policy, "spec", None)
+        mode = "paper" if self._kind == "paper" else getattr(spec, "mode", None)
+        return wanted_label_safety(mode)
 
     def _ensure(self, n_uavs: int, context: PlanningContext):
         key = (n_uavs, id(context))

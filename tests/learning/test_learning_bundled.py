@@ -9,6 +9,7 @@ import pytest
 from aoaswarm.core.angles import wrap_pi
 from aoaswarm.learning.dataset import DatasetConfig, default_context, generate_dataset
 from aoaswarm.learning.train import baselines, deviation_deg
+from aoaswarm.planners.dcag.envelope import NO_LABEL_SAFETY, SAFE_LABELS, wanted_label_safety
 from aoaswarm.planners.dcag.policy import DCAGPolicy, bundled_model_path
 
 CTX = default_context()
@@ -20,7 +21,10 @@ def test_bundled_models_exist_small_with_metadata(kind, m):
     path = bundled_model_path(m, kind)
     assert path is not None and path.stat().st_size < 1_000_000
     pol = DCAGPolicy.load(path)
-    pol.check(m, CTX)
+    # the improved mode is labelled by the safe CRTO, the paper mode by the paper's
+    # full-circle one-step CRTO (no fallback on a full circle)
+    pol.check(m, CTX, safety=wanted_label_safety(kind))
+    assert pol.envelope.safety == {"improved": SAFE_LABELS, "paper": NO_LABEL_SAFETY}[kind]
     side = json.loads(path.with_suffix(".json").read_text())
     assert side["n_uavs"] == m and side["spec"] == pol.metadata["spec"]
     assert len(side["data_hash"]) == 64 and side["command"].startswith("python -m aoaswarm")

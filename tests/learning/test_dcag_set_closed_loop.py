@@ -42,7 +42,9 @@ def _ratio(scenario):
     ],
 )
 def test_size_independent_dcag_is_within_15_percent_of_crto(m, start, emitter, heading):
-    """Measured at full size (100 x 150): ratios 1.03-1.07 (BENCHMARKS.md). At 40 runs the
+    """Measured at full size (100 x 150) with the safe planners and the safe-CRTO-labelled
+    model: ratios 0.99-1.04 at M = 2, 3, 5, 8 (one-step planners before: 1.03-1.07;
+    BENCHMARKS.md). At 40 runs the
     geometric mean over 50 steps of paired runs varies by a few percent; 1.15 leaves room
     for that while an untrained or mis-fed network (ratios > 2, see the per-M closed-loop
     test's untrained case) fails."""

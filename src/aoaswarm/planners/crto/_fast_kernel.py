@@ -120,6 +120,8 @@ def _best_move(c, x, y, un, pair, act, idx, S, i, code):
                 vv[j] += pair[i, k, j, col]
     for j in range(n):
         v = vv[j]
+        if bj >= 0 and j != si and v > bv + VIOLATION_RTOL * max(v, bv):
+            continue  # lexicographically worse whatever its criterion
         f = criterion(b0 + c[i, j], b1 + x[i, j], b2 + y[i, j], code)
         if bj < 0 or _better(v, f, bv, bf):
             bj, bv, bf = j, v, f
@@ -194,10 +196,13 @@ def _pair_moves(c, x, y, prior, un, pair, act, idx, code):
                 ca, xa, ya = b0 + c[i, a], b1 + x[i, a], b2 + y[i, a]
                 for b in range(n):
                     v = gi[a] + gk[b] + pair[i, k, a, b]
+                    cur = a == si and b == sk
+                    if ba >= 0 and not cur and v > bv + VIOLATION_RTOL * max(v, bv):
+                        continue  # lexicographically worse whatever its criterion
                     f = criterion(ca + c[k, b], xa + x[k, b], ya + y[k, b], code)
                     if ba < 0 or _better(v, f, bv, bf):
                         ba, bb, bv, bf = a, b, v, f
-                    if a == si and b == sk:
+                    if cur:
                         vc, fc = v, f
             evals += n * n
             if (ba != si or bb != sk) and _better(bv, bf, vc, fc):

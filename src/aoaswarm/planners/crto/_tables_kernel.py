@@ -115,6 +115,10 @@ def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, un
     my = np.empty(M)
     rad = np.empty(M)
     two_rho = 2.0 * rho
+    # |relative position - c_ij| <= 2 rho on both kinds of pair: far pairs are 0 (1 um spare
+    # for rounding)
+    far_lo = c_low + two_rho + 1e-6
+    far_hi = c_high - two_rho - 1e-6
     for b in range(B):
         bad = has_cov and not (
             np.isfinite(cov[b, 0, 0])
@@ -188,6 +192,11 @@ def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, un
                         dx = cx[i, s] - cx[k, t]
                         dy = cy[i, s] - cy[k, t]
                         dist = np.sqrt(dx * dx + dy * dy)
+                        if far_lo <= dist <= far_hi:
+                            # both orbits stay within [c_l, c_h]: every bound below gives 0
+                            pair[b, i, k, s, t] = 0.0
+                            pair[b, k, i, t, s] = 0.0
+                            continue
                         if turn[i, s] == turn[k, t]:
                             amp = two_rho * np.abs(sa * cb - ca * sb)
                             dmin = max(dist - amp, amp * cosh - dist)

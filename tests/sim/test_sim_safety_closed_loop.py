@@ -5,20 +5,20 @@ emitter and pair distances, more than 1 m past R_l / R_h / c_l / c_h, at every s
 along the segments between steps).
 
 - Calm air: **zero** violations for straight, CRTO (fast; exhaustive for M <= 3) and DCAG
-  (the bundled model for M = 2, 3), with the paper's localization (ML on mean bearings) and
-  the presets' estimator (EKF with the sample scatter); M = 2, 3 from the presets' start,
-  M = 5 and 8 from starts inside 1 km (a 400 m square and its centre; a 3 x 3 grid of 400 m
-  without its centre, 800 m across).
+  (the bundled per-M model for M = 2, 3, the bundled size-independent model for M = 5, 8),
+  with the paper's localization (ML on mean bearings) and the presets' estimator (EKF with
+  the sample scatter); M = 2, 3 from the presets' start, M = 5 and 8 from starts inside 1 km
+  (a 400 m square and its centre; a 3 x 3 grid of 400 m without its centre, 800 m across).
 - paper-3uav-wind: at least 99.9 % of run-steps clean, no pair ever below c_l / 2.
 - Negative controls: the same scenarios with ``safety=off`` violate (so the tests can fail).
 
-Sizes: the issue asks 200 runs x 200 steps per case; this file flies 24 calm cases, 4 wind
-cases, 4 negative controls and 4 unsafe starts, so it uses 200 steps (the swarm reaches R_l
-at step ~90-110) and 16 runs per calm case (8 for exhaustive CRTO at M = 3: 31^3 joint
-candidates per decision), 24 runs in wind (4824 run-steps: 99.9 % allows 4 violating ones), 8
-per negative control. Measured on the 2-core VM under load ~17 (2026-12-17): 6 min 45 s wall
-for the calm and wind cases with ``-n 2`` (M = 8 CRTO ~80 s each, M = 5 ~55 s, exhaustive M = 3
-~45 s); ~2 min of CPU, which is what a quiet machine's ``make test`` pays.
+Sizes: the issue's 200 runs x 200 steps for every calm case except exhaustive CRTO at M = 3
+(8 runs: 31^3 joint candidates per decision); 24 runs in wind (4824 run-steps: 99.9 % allows 4
+violating ones; the wind CRTO rolls out every candidate's outbound fallback, ~5x calm), 8 per
+negative control. With the compiled CRTO tables/solver and the compiled DCAG protocol a
+200 x 200 calm case costs 1-27 s CPU (M = 8 CRTO fast the most; measured one by one on the
+2-core VM at load ~2 beside a test run, 2026-12-17 18:30 UTC; the sum over the 28 calm
+cases at 200 runs ~3 min CPU).
 
 Known failures (DCAG: measured on main 9b3b024, its fallback filter, and after safecrto's
 margin change), kept as strict xfail so that they turn into failures (remove the mark) once
@@ -76,7 +76,7 @@ STARTS = {
     ],
 }
 STEPS = 200  # the swarm reaches R_l at step ~90-110 from the paper's start
-CALM_RUNS = 16
+CALM_RUNS = 200
 EXHAUSTIVE_M3_RUNS = 8  # 31^3 joint candidates per decision
 WIND_RUNS = 24
 NEG_RUNS = 8
@@ -91,12 +91,11 @@ def scenario(m: int, *, wind: bool = False, localization: str = "preset", runs: 
 
 
 def planners(m: int):
-    """(planner, options) flown for M UAVs: CRTO exhaustive only for M <= 3, DCAG where a
-    bundled model exists."""
-    out = [("straight", {}), ("crto", {"solver": "fast"})]
+    """(planner, options) flown for M UAVs: CRTO exhaustive only for M <= 3; DCAG flies the
+    bundled per-M model at M = 2, 3 and the bundled size-independent model at M = 5, 8."""
+    out = [("straight", {}), ("crto", {"solver": "fast"}), ("dcag", {})]
     if m <= 3:
         out.append(("crto", {"solver": "exhaustive"}))
-        out.append(("dcag", {}))
     return out
 
 

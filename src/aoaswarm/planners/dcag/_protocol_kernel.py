@@ -158,6 +158,8 @@ def priority_orbit(
     use_p = has_cov or has_info
     vs = np.empty(nc)
     ws = np.empty(nc)
+    ps = np.empty(nc)
+    elig = np.empty(nc, dtype=np.bool_)
     for b in range(B):
         p_bad = False
         if use_p:
@@ -204,11 +206,15 @@ def priority_orbit(
         bad = False
         for i in range(M):
             best_c, best_v, best_miss = 0, np.inf, np.inf
-            # the least violation first, then the closest to the proposal within 1e-9
+            # the least pair violation, then the least total violation among those, then
+            # the closest to the proposal, each within 1e-9 (protocol.priority_filter)
             any_nan = False
+            p_nan = False
+            best_p = np.inf
             for c in range(nc):
                 v = un[i, c]
                 w = v
+                pc = 0.0
                 for j in range(M):
                     if j == i or not active[b, j]:
                         continue
@@ -219,18 +225,26 @@ def priority_orbit(
                         rho, cosh, c_low, c_high,
                     )  # fmt: skip
                     v += pv
+                    pc += pv
                     w = _nan_max(w, pv)
-                vs[c], ws[c] = v, w
-                if math.isnan(v):
-                    any_nan = True
-                elif v < best_v:
-                    best_v = v
-            # numpy's semantics: a nan violation makes the minimum nan, nothing is within
-            # 1e-9 of it, and argmin of all-inf takes the first (the proposal); a nan
-            # distance to the proposal wins argmin
+                vs[c], ws[c], ps[c] = v, w, pc
+                if math.isnan(pc):
+                    p_nan = True
+                elif pc < best_p:
+                    best_p = pc
+            # numpy's semantics: a nan makes the minimum nan and nothing is within 1e-9 of
+            # it (a nan pair minimum: every candidate is inf, all tie); argmin of all-inf
+            # takes the first (the proposal); a nan distance to the proposal wins argmin
+            for c in range(nc):
+                elig[c] = p_nan or ps[c] <= best_p + 1e-9
+                if elig[c] and not p_nan:
+                    if math.isnan(vs[c]):
+                        any_nan = True
+                    elif vs[c] < best_v:
+                        best_v = vs[c]
             if not any_nan:
                 for c in range(nc):
-                    if vs[c] <= best_v + 1e-9:
+                    if elig[c] and (p_nan or vs[c] <= best_v + 1e-9):
                         miss = abs(_wrap_pi(cand[i, c] - u[b, i]))
                         if miss < best_miss or (math.isnan(miss) and not math.isnan(best_miss)):
                             best_c, best_miss = c, miss

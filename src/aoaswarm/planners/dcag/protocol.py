@@ -19,7 +19,11 @@ u_{max}, n)`) with its fallback :math:`F(x)` against
   (received at the start of the step);
 
 and takes the proposal when it is safe, otherwise the safe candidate closest to it, and
-the least total violation only when none is safe (flagged unsafe).
+only when none is safe (flagged unsafe) the least violation, pairs first: the least summed
+pair violation, then the least total. A candidate that is unsafe only against the range
+margin (a wide estimate at the start) is thus never traded for one closing on a neighbour
+(measured: with the total alone, M = 5 from a 400 m square with ML on mean bearings had
+7/200 runs with a pair at 109 m in the first 15 steps; with pairs first 0/200).
 
 **Why it is safe (recursive feasibility).** Invariant :math:`I(k)`: the committed
 fallbacks are each range-safe and pairwise safe. Suppose :math:`I(k)` and let agents
@@ -196,11 +200,16 @@ def priority_filter(
     known = select(fa, cont)  # what the others know of each agent before it decides
     for i in range(M):
         v, worst = fa.unary[:, i], fa.unary[:, i]
+        pair = np.zeros_like(v)
         if M > 1:
             others = np.array([j for j in range(M) if j != i])
             pv = S.pair_table(fa, np.full(M - 1, i), known, others, cs)[..., 0]
             pv = np.where(act[:, others, None], pv, 0.0)  # lost UAVs are out of the checks
-            v, worst = v + pv.sum(axis=1), np.maximum(worst, pv.max(axis=1))
+            pair = pv.sum(axis=1)
+            v, worst = v + pair, np.maximum(worst, pv.max(axis=1))
+        # least violation, pairs first (a collision is never traded for range margin)
+        pbest = pair.min(axis=-1, keepdims=True)
+        v = np.where(pair <= pbest + 1e-9, v, np.inf)
         best = v.min(axis=-1, keepdims=True)
         k = np.argmin(np.where(v <= best + 1e-9, miss[:, i], np.inf), axis=-1)
         chosen[:, i] = k

@@ -13,9 +13,12 @@ along the segments between steps).
 - Negative controls: the same scenarios with ``safety=off`` violate (so the tests can fail).
 
 Sizes: the issue's 200 runs x 200 steps for every calm case except exhaustive CRTO at M = 3
-(8 runs: 31^3 joint candidates per decision); 24 runs in wind (4824 run-steps: 99.9 % allows 4
-violating ones; the wind CRTO rolls out every candidate's outbound fallback, ~5x calm), 8 per
-negative control. With the compiled CRTO tables/solver and the compiled DCAG protocol a
+(8 runs: 31^3 joint candidates per decision); 200 runs in wind too (40200 run-steps: 99.9 %
+allows 40 violating ones) but 24 for exhaustive CRTO (4824 run-steps, 4 allowed; it rolls out
+the outbound fallback of every joint candidate); 8 per negative control. Measured in wind at
+200 runs (main f29d02f, seed 1299): straight 0.08 % of run-steps below R_l or c_l (closest pair
+175 m, range 924 m; 20 s CPU), DCAG 0.02 % (226 m, 981 m; 15 s), CRTO fast 0.035 % (226 m,
+938 m; 30 s). With the compiled CRTO tables/solver and the compiled DCAG protocol a
 200 x 200 calm case costs 1-27 s CPU (M = 8 CRTO fast the most; measured one by one on the
 2-core VM at load ~2 beside a test run, 2026-12-17 18:30 UTC; the sum over the 28 calm
 cases at 200 runs ~3 min CPU).
@@ -78,7 +81,8 @@ STARTS = {
 STEPS = 200  # the swarm reaches R_l at step ~90-110 from the paper's start
 CALM_RUNS = 200
 EXHAUSTIVE_M3_RUNS = 8  # 31^3 joint candidates per decision
-WIND_RUNS = 24
+WIND_RUNS = 200
+WIND_EXHAUSTIVE_RUNS = 24  # 31^3 joint candidates, each with its outbound rollout
 NEG_RUNS = 8
 
 
@@ -137,7 +141,8 @@ def test_calm_air_has_no_violation(m, planner, options, localization):
     [_param("wind-" + _id(3, p, o)[3:], p, o) for p, o in planners(3)],
 )
 def test_wind_keeps_the_constraints_almost_always(planner, options):
-    sc = scenario(3, wind=True, runs=WIND_RUNS, seed=1299)
+    runs = WIND_EXHAUSTIVE_RUNS if options.get("solver") == "exhaustive" else WIND_RUNS
+    sc = scenario(3, wind=True, runs=runs, seed=1299)
     res = run_simulation(sc, planner=planner, planner_options=options or None)
     sf = res.safety
     low = sf.step_flags("collision") | sf.step_flags("range_low")

@@ -33,9 +33,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ...core import fisher
 from .. import safety as _safety
-from .base import HeadingProblem
+from .base import HeadingProblem, candidate_information
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 _TWO_PI = 2.0 * np.pi
@@ -260,19 +259,9 @@ def build_problem(
     nxt = np.empty((B, M, n, 2))
     on_top = np.empty((B, M * n), dtype=np.bool_)
     flat = _geometry(p, u, e, off, float(speed * dt), cand, nxt, on_top)
-    _, _, c, d, cos2, sin2 = fisher.coefficients(
-        flat, e, noise, samples=samples, variance_term=variance_term, check=False
+    c, x, y, prior = candidate_information(
+        flat, e, noise, samples, variance_term, on_top, (B, M, n), prior_info
     )
-    x, y = d * cos2, d * sin2
-    if on_top.any():
-        c, x, y = (np.where(on_top, 0.0, t) for t in (c, x, y))
-    c, x, y = (t.reshape(B, M, n) for t in (c, x, y))
-    prior = np.zeros((B, 3))
-    if prior_info is not None:
-        J0 = np.asarray(prior_info, dtype=np.float64)
-        prior[:, 0] = J0[:, 0, 0] + J0[:, 1, 1]
-        prior[:, 1] = J0[:, 0, 0] - J0[:, 1, 1]
-        prior[:, 2] = J0[:, 0, 1] + J0[:, 1, 0]
     unary = np.empty((B, M, n))
     pair = np.zeros((B, M, M, n, n))
     if safety:

@@ -148,6 +148,31 @@ class HeadingProblem:
         return self.violation(index), fisher.criterion_from_sums(*self.sums(index), self.criterion)
 
 
+def candidate_information(flat, e, noise, samples, variance_term, on_top, shape, prior_info):
+    """Each candidate's Fisher coefficients and the prior's, as :class:`HeadingProblem` holds them.
+
+    ``flat`` (B, M n, 2) candidate positions, ``e`` (B, 2) the estimate. Returns ``c, x, y``
+    of shape ``shape`` (B, M, n), the trace coefficient and the double-angle terms
+    d cos(2 theta), d sin(2 theta) of :func:`aoaswarm.core.fisher.coefficients` (zero for a
+    candidate ``on_top`` of the estimate), and ``prior`` (B, 3) = (J0_xx + J0_yy,
+    J0_xx - J0_yy, J0_xy + J0_yx) of ``prior_info`` (zeros without one).
+    """
+    _, _, c, d, cos2, sin2 = fisher.coefficients(
+        flat, e, noise, samples=samples, variance_term=variance_term, check=False
+    )
+    x, y = d * cos2, d * sin2
+    if on_top.any():
+        c, x, y = (np.where(on_top, 0.0, t) for t in (c, x, y))
+    c, x, y = (t.reshape(shape) for t in (c, x, y))
+    prior = np.zeros((shape[0], 3))
+    if prior_info is not None:
+        J0 = np.asarray(prior_info, dtype=np.float64)
+        prior[:, 0] = J0[:, 0, 0] + J0[:, 1, 1]
+        prior[:, 1] = J0[:, 0, 0] - J0[:, 1, 1]
+        prior[:, 2] = J0[:, 0, 1] + J0[:, 1, 0]
+    return c, x, y, prior
+
+
 def build_problem(
     positions,
     headings,
@@ -185,19 +210,9 @@ def build_problem(
     if on_top.any():
         # a candidate exactly on the estimate: bearing undefined; give it no information
         flat = np.where(on_top[..., None], flat + 1.0, flat)
-    _, _, c, d, cos2, sin2 = fisher.coefficients(
-        flat, e, noise, samples=samples, variance_term=variance_term, check=False
+    c, x, y, prior = candidate_information(
+        flat, e, noise, samples, variance_term, on_top, (B, M, n_headings), prior_info
     )
-    x, y = d * cos2, d * sin2
-    if on_top.any():
-        c, x, y = (np.where(on_top, 0.0, t) for t in (c, x, y))
-    c, x, y = (t.reshape(B, M, n_headings) for t in (c, x, y))
-    prior = np.zeros((B, 3))
-    if prior_info is not None:
-        J0 = np.asarray(prior_info, dtype=np.float64)
-        prior[:, 0] = J0[:, 0, 0] + J0[:, 1, 1]
-        prior[:, 1] = J0[:, 0, 0] - J0[:, 1, 1]
-        prior[:, 2] = J0[:, 0, 1] + J0[:, 1, 0]
     if safety:
         offsets = candidate_headings(np.zeros(1), u_max=constraints.u_max, n_headings=n_headings)
         tab = _safety.fallback_tables(

@@ -22,32 +22,10 @@ import math
 import numba
 import numpy as np
 
-TWO_PI = 2.0 * math.pi
+from ._kernels import wrap_pi as _wrap_pi  # bit for bit core.angles.wrap_pi
 
 #: layout of ``prm``
 PRM = ("u_max", "step", "rho", "r_low", "r_high", "c_low", "c_high", "k_sigma", "cap", "slack")
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _mod_2pi(x):
-    """``np.mod(x, 2 pi)`` (as :func:`._kernels.mod_2pi`)."""
-    if 0.0 <= x < TWO_PI:
-        return x + 0.0
-    if -TWO_PI < x < 0.0:
-        return x + TWO_PI
-    m = np.fmod(x, TWO_PI)
-    if m < 0.0:
-        m += TWO_PI
-    elif m == 0.0:
-        m = 0.0
-    return m
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _wrap_pi(a):
-    """:func:`aoaswarm.core.angles.wrap_pi`, bit for bit."""
-    w = math.pi - _mod_2pi(math.pi - a)
-    return w + TWO_PI if w <= -math.pi else w
 
 
 @numba.njit(cache=True, error_model="numpy")

@@ -34,7 +34,7 @@ from .features import (
     encode_checked,
     full_view,
 )
-from .spec import PolicySpec, read_metadata_props
+from .spec import PolicySpec, read_metadata_props, read_model_bytes
 
 #: bundled model kind -> file name pattern (``aoaswarm/models/``)
 BUNDLED = {"improved": "dcag_m{m}.onnx", "paper": "dcag_paper_m{m}.onnx"}
@@ -129,12 +129,7 @@ class DCAGPolicy:
     @classmethod
     def load(cls, path, *, threads: int = 1) -> DCAGPolicy:
         """Load an ONNX file; a missing, corrupt or foreign file is a ``ValueError``."""
-        p = Path(path)
-        try:
-            data = p.read_bytes()
-        except OSError as exc:
-            raise InputError(f"cannot read DCAG model {p}: {exc.strerror or exc}") from exc
-        return cls(data, source=str(p), threads=threads)
+        return cls(read_model_bytes(path), source=str(Path(path)), threads=threads)
 
     @property
     def n_uavs(self) -> int:

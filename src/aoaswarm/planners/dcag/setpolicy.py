@@ -39,6 +39,7 @@ from ...core.angles import wrap_pi
 from ...errors import InputError
 from .envelope import Envelope, differences
 from .features import PROXIMITY_STEPS, check_view
+from .spec import read_model_bytes
 
 #: ``kind`` of a size-independent policy's metadata
 SET_KIND = "aoaswarm-dcag-set-policy"
@@ -210,12 +211,7 @@ class SetPolicy:
 
     @classmethod
     def load(cls, path, *, threads: int = 1) -> SetPolicy:
-        p = Path(path)
-        try:
-            data = p.read_bytes()
-        except OSError as exc:
-            raise InputError(f"cannot read DCAG model {p}: {exc.strerror or exc}") from exc
-        return cls(data, source=str(p), threads=threads)
+        return cls(read_model_bytes(path), source=str(Path(path)), threads=threads)
 
     @property
     def envelope(self) -> Envelope | None:

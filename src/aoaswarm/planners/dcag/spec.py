@@ -24,6 +24,7 @@ from __future__ import annotations
 import json
 from dataclasses import dataclass, field, fields
 from functools import cached_property
+from pathlib import Path
 
 import numpy as np
 
@@ -212,3 +213,12 @@ def read_metadata_props(props: dict, source) -> dict:
             f"(this version reads {FORMAT_VERSION})"
         )
     return meta
+
+
+def read_model_bytes(path) -> bytes:
+    """The bytes of the model file ``path`` (``InputError`` naming it when it cannot be read)."""
+    p = Path(path)
+    try:
+        return p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"cannot read DCAG model {p}: {exc.strerror or exc}") from exc

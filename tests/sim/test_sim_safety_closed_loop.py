@@ -23,9 +23,13 @@ the outbound fallback of every joint candidate); 8 per negative control. Measure
 2-core VM at load ~2 beside a test run, 2026-12-17 18:30 UTC; the sum over the 28 calm
 cases at 200 runs ~3 min CPU).
 
-Known failures (DCAG: measured on main 9b3b024, its fallback filter, and after safecrto's
-margin change), kept as strict xfail so that they turn into failures (remove the mark) once
-fixed:
+Known failures: none (``KNOWN`` is empty). A case found failing goes into ``KNOWN`` as a
+strict xfail with its numbers here, so that it turns into a failure once fixed. The failures
+of earlier commits, all fixed:
+
+Fixed by the lead (7350dc3): DCAG at M = 5 with the paper's localization, 7/200 runs with a
+pair at 109 m in steps 4-14 (the protocol's least violation summed range and pair terms, so a
+poor start estimate's range margin was traded for a neighbour; now pairs first) -> 0/200.
 
 Fixed by safedcag (planners.dcag.protocol, the priority protocol): DCAG with the per-agent
 fallback filter of 9b3b024 violated in calm M = 3 (5/16 runs, 1.93 % of run-steps, range

@@ -61,3 +61,30 @@ def test_pydantic_error_outside_the_loader_names_the_field(capsys, monkeypatch):
     assert main(["simulate", "--runs", "1", "--steps", "1"]) == 2
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and "runs" in err and "Traceback" not in err
+
+
+def test_interrupt_wrapped_by_a_compiled_call_exits_130(capsys, monkeypatch):
+    # numba reports a Ctrl-C landing in its Python callbacks as a SystemError caused by the
+    # KeyboardInterrupt (seen once in a full run: an interrupted `dataset` exited 1 as a "bug")
+    from aoaswarm.core import fisher
+
+    def interrupted(*a, **k):
+        try:
+            raise KeyboardInterrupt
+        except KeyboardInterrupt as ki:
+            raise SystemError("CPUDispatcher returned a result with an exception set") from ki
+
+    monkeypatch.setattr(fisher, "fim", interrupted)
+    assert main(CRLB) == 130
+    assert capsys.readouterr().err.strip().endswith("interrupted")
+
+
+def test_system_error_without_an_interrupt_is_still_a_bug(capsys, monkeypatch):
+    from aoaswarm.core import fisher
+
+    def broken(*a, **k):
+        raise SystemError("returned a result with an exception set")
+
+    monkeypatch.setattr(fisher, "fim", broken)
+    assert main(CRLB) == 1
+    assert capsys.readouterr().err.rstrip().endswith(BUG_LINE)

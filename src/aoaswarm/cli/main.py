@@ -63,6 +63,9 @@ def main(argv=None) -> int:
     except Exception as exc:
         if _is_pydantic_error(exc):  # a config built from user input outside the scenario loader
             return _input_error(args.command, _pydantic_line(exc))
+        if _caused_by_interrupt(exc):  # Ctrl-C inside a compiled kernel's Python callback
+            sys.stderr.write(f"aoaswarm {args.command}: interrupted\n")
+            return 130
         traceback.print_exc(file=sys.stderr)
         sys.stderr.write(f"aoaswarm {args.command}: internal error: {BUG_LINE}\n")
         return 1
@@ -73,6 +76,22 @@ def _input_error(command: str, message: str) -> int:
     msg = " ".join(m.strip() for m in message.strip().splitlines())
     sys.stderr.write(f"aoaswarm {command}: error: {msg}\n")
     return 2
+
+
+def _caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether a ``KeyboardInterrupt`` is in ``exc``'s cause chain.
+
+    numba turns a Ctrl-C that lands in its own Python code during a compiled call into
+    ``SystemError(... returned a result with an exception set)`` caused by the interrupt.
+    """
+    seen = set()
+    e = exc.__cause__ or exc.__context__
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
 
 
 def _is_pydantic_error(exc: BaseException) -> bool:

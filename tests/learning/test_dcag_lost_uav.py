@@ -2,7 +2,7 @@
 
 What holds and is asserted: the lost UAV stays frozen, the remaining two keep flying and
 localizing (the RMSE keeps falling after the loss), with both DCAG (the default picks the
-size-independent model for the runs that lost a UAV) and CRTO (plans the active UAVs only).
+size-independent model, which leaves a lost UAV out) and CRTO (plans the active UAVs only).
 Issue 13's criterion - the remaining pair within 15 deg of the two-UAV optimum
 (``optimal_angles``: 90 deg) at step 150 in >= 80 % of runs - is NOT met and is not asserted.
 Measured with the safe planners and the safe-CRTO-labelled models (30 runs, seed 11,
@@ -18,7 +18,7 @@ import pytest
 
 from aoaswarm.planners.crto import CRTOPlanner
 from aoaswarm.planners.dcag import DCAGPlanner
-from aoaswarm.planners.dcag.setpolicy import bundled_set_path
+from aoaswarm.planners.dcag.setpolicy import SetPolicy, bundled_set_path
 from aoaswarm.sim import preset, run_simulation
 
 pytestmark = pytest.mark.slow
@@ -38,7 +38,7 @@ def test_the_remaining_two_keep_flying_and_localizing(planner):
     assert np.all(moved > 1000.0)  # UAVs 1 and 3 fly on
     assert res.rmse[-1] < 0.5 * res.rmse[59]  # and keep localizing after the loss
     if planner == "dcag" and bundled_set_path() is not None:
-        assert pl._set_fallback is not None  # the size-independent model flew the loss
+        assert isinstance(pl.policy, SetPolicy)  # the size-independent model flew the loss
 
 
 def test_without_a_loss_the_planners_are_unchanged():

@@ -153,8 +153,7 @@ def test_bundled_set_model_flies_any_size_in_2_to_12():
     for m in (2, 4, 7, 12):
         pl = DCAGPlanner()
         pl.reset(batch=2, n_uavs=m, context=CTX)
-        if m in (4, 7, 12):
-            assert isinstance(pl.policy, SetPolicy)
+        assert isinstance(pl.policy, SetPolicy)  # the default at every M
         pos, head, est = _swarm(rng, 2, m)
         view = SwarmView(pos, head, est, np.zeros((2, 2, 2)), 0, *full_view(pos, head, est))
         u = pl.plan(view, CTX, np.random.default_rng(0))

@@ -98,7 +98,7 @@ def test_default_is_onnxruntime_so_decisions_do_not_depend_on_the_batch():
 def test_policy_auto_uses_compiled_for_small_batches_with_the_same_decisions(m):
     from aoaswarm.learning.bench import _state
 
-    planner = DCAGPlanner()
+    planner = DCAGPlanner("improved")  # the per-M nets run the compiled forward pass
     planner.reset(batch=1, n_uavs=m, context=_context())
     pol = planner.policy
     pol.forward = "auto"
@@ -124,8 +124,8 @@ def test_closed_loop_100_runs_same_decisions_compiled_or_onnxruntime(monkeypatch
     # forward pass, then through onnxruntime; the flown paths must be identical
     scenario = preset("paper-2uav").with_updates(runs=100, steps=200)
     monkeypatch.setattr(forward, "DEFAULT_FORWARD", "compiled")
-    compiled = run_simulation(scenario, planner=DCAGPlanner(), seed=0)
+    compiled = run_simulation(scenario, planner=DCAGPlanner("improved"), seed=0)
     monkeypatch.setattr(forward, "DEFAULT_FORWARD", "onnxruntime")
-    ort = run_simulation(scenario, planner=DCAGPlanner(), seed=0)
+    ort = run_simulation(scenario, planner=DCAGPlanner("improved"), seed=0)
     np.testing.assert_array_equal(compiled.headings, ort.headings)
     np.testing.assert_array_equal(compiled.positions, ort.positions)

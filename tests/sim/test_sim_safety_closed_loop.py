@@ -5,7 +5,8 @@ emitter and pair distances, more than 1 m past R_l / R_h / c_l / c_h, at every s
 along the segments between steps).
 
 - Calm air: **zero** violations for straight, CRTO (fast; exhaustive for M <= 3) and DCAG
-  (the bundled per-M model for M = 2, 3, the bundled size-independent model for M = 5, 8),
+  (the default, the bundled size-independent model, at every M; the bundled per-M model,
+  ``model=improved``, at M = 2, 3),
   with the paper's localization (ML on mean bearings) and the presets' estimator (EKF with
   the sample scatter); M = 2, 3 from the presets' start, M = 5 and 8 from starts inside 1 km
   (a 400 m square and its centre; a 3 x 3 grid of 400 m without its centre, 800 m across).
@@ -99,16 +100,17 @@ def scenario(m: int, *, wind: bool = False, localization: str = "preset", runs: 
 
 
 def planners(m: int):
-    """(planner, options) flown for M UAVs: CRTO exhaustive only for M <= 3; DCAG flies the
-    bundled per-M model at M = 2, 3 and the bundled size-independent model at M = 5, 8."""
+    """(planner, options) flown for M UAVs: CRTO exhaustive only for M <= 3; DCAG flies its
+    default (the bundled size-independent model) at every M, and the bundled per-M model
+    (``model=improved``) where there is one, M = 2, 3."""
     out = [("straight", {}), ("crto", {"solver": "fast"}), ("dcag", {})]
     if m <= 3:
-        out.append(("crto", {"solver": "exhaustive"}))
+        out += [("crto", {"solver": "exhaustive"}), ("dcag", {"model": "improved"})]
     return out
 
 
 def _id(m, p, o):
-    return f"M{m}-{p}" + (f"-{o['solver']}" if "solver" in o else "")
+    return f"M{m}-{p}" + "".join(f"-{o[k]}" for k in ("solver", "model") if k in o)
 
 
 #: case id -> why it fails on main (module docstring for the numbers)

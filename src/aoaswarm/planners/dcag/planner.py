@@ -42,7 +42,7 @@ from .auto import AutoTraining, auto_policy
 from .envelope import Envelope, wanted_label_safety
 from .features import check_view, full_view
 from .filter import _cis, safety_filter, safety_params
-from .policy import BUNDLED, DCAGPolicy, bundled_model_path, bundled_policy, check_impl
+from .policy import BUNDLED, DCAGPolicy, bundled_policy, check_impl
 from .protocol import PROTOCOLS, priority_filter
 from .setpolicy import SetPolicy, bundled_set_path, load_policy
 
@@ -69,7 +69,10 @@ class DCAGPlanner(Planner):
         The exported policy. ``"improved"`` loads the bundled per-M model for the swarm size
         at :meth:`reset`, ``"paper"`` the bundled paper-mode one (bundled: M = 2 and 3),
         ``"set"`` the bundled size-independent model (:mod:`.setpolicy`, any M in 2..12);
-        ``None``: the per-M model where one is bundled, else the size-independent one.
+        ``None`` (default): the size-independent model at every M (it follows the safe
+        CRTO's labels more closely than the per-M nets, 0.93 vs 1.15 deg at M = 2 and 1.43
+        vs 2.49 deg at M = 3, and flies closer to CRTO over 200 steps: BENCHMARKS.md,
+        "size-independent DCAG"); the per-M model if no size-independent one is installed.
         ``"auto"``: a bundled model if its envelope is the scenario's, else one trained for
         the scenario's envelope and cached (:mod:`.auto`; the first run trains, later runs
         reuse it). A path may hold either kind of model.
@@ -237,7 +240,7 @@ class DCAGPlanner(Planner):
         return self._policy
 
     def _bundled(self, n_uavs: int):
-        if self._kind == "set" or (self._default and bundled_model_path(n_uavs) is None):
+        if self._kind == "set" or (self._default and bundled_set_path() is not None):
             p = bundled_set_path()
             if p is None:
                 raise InputError("no bundled size-independent DCAG model in this installation")

@@ -34,7 +34,7 @@ def save_png(run, fig, name: str) -> str:
         fig.tight_layout()
     except (ValueError, RuntimeError):  # 3-D axes or odd layouts: keep matplotlib's layout
         pass
-    fig.savefig(run.path(name), dpi=DPI)
+    fig.savefig(run.path(name), dpi=DPI, bbox_inches="tight")  # legends outside the axes too
     plt.close(fig)
     return name
 

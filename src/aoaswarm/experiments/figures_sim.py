@@ -86,7 +86,9 @@ def _rmse_panel(run, results: dict, key: str, title: str):
             lw=1,
             label=f"median error {label}",
         )
-    ax.legend(fontsize="x-small", ncol=2)
+    # below the axes: the labels are long, and inside they covered the curves (and ran off the
+    # left edge of the figure)
+    ax.legend(fontsize="x-small", ncol=2, loc="upper center", bbox_to_anchor=(0.5, -0.16))
     ax.set_title(title)
     first = next(iter(results.values()))
     hdr = [

@@ -241,7 +241,11 @@ def _kernel_constants(speed, dt, c, n_headings):
 
 
 def _compiled_orbit(headings, positions, own_headings, estimates, context, cov, info,
-                    committed, active, protocol):  # fmt: skip
+                    committed, active, protocol, *, exhaustive=False, eps=1e-9):  # fmt: skip
+    """:func:`._protocol_kernel.priority_orbit` (early exit) on the arguments of
+    :func:`priority_filter`; ``exhaustive``: :func:`._protocol_kernel.priority_orbit_full`
+    (every candidate checked: the early exit's reference); ``eps``: the ties' tolerance
+    (the tests widen it to reach the early exit's fallback often)."""
     from . import _protocol_kernel as K
 
     u = np.ascontiguousarray(headings, dtype=np.float64)
@@ -254,7 +258,8 @@ def _compiled_orbit(headings, positions, own_headings, estimates, context, cov, 
     com = np.zeros((B, M)) if committed is None else np.ascontiguousarray(committed, dtype=f64)
     act = np.ones((B, M), bool) if active is None else np.ascontiguousarray(active, dtype=bool)
     out_u, out_unsafe, out_dir = np.empty((B, M)), np.empty(B, dtype=bool), np.empty((B, M))
-    K.priority_orbit(
+    kernel = K.priority_orbit_full if exhaustive else K.priority_orbit
+    kernel(
         u,
         np.ascontiguousarray(positions, dtype=f64),
         np.ascontiguousarray(own_headings, dtype=f64),
@@ -272,5 +277,6 @@ def _compiled_orbit(headings, positions, own_headings, estimates, context, cov, 
         out_u,
         out_unsafe,
         out_dir,
+        eps,
     )
     return out_u, out_unsafe, out_dir

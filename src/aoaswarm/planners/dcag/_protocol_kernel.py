@@ -195,25 +195,17 @@ def priority_orbit(
     cosh = math.cos(0.5 * u_max)
     q_turn = 0.5 * math.pi + 0.5 * u_max
     q_phase = 0.5 * math.pi - 0.5 * u_max
-    cand = np.empty((M, nc))
-    offs = np.empty((M, nc))
-    turn = np.empty((M, nc))
-    cx = np.empty((M, nc))
-    cy = np.empty((M, nc))
-    sh = np.empty((M, nc))
-    ch = np.empty((M, nc))
-    un = np.empty((M, nc))
-    done = np.zeros((M, nc), dtype=np.bool_)
+    work = np.empty((8, M, nc))  # one allocation: a single run's call is ~5 us
+    cand, offs, turn, cx, cy, sh, ch, un = (work[0], work[1], work[2], work[3], work[4],
+                                            work[5], work[6], work[7])  # fmt: skip
+    flags = np.empty((M + 2, nc), dtype=np.bool_)
+    done, seen, elig = flags[:M], flags[M], flags[M + 1]
     known = np.empty(M, dtype=np.int64)
-    rnow = np.empty(M)
-    P = np.empty(4)
+    small = np.empty(M + 4 + 4 * nc)
+    rnow, P = small[:M], small[M : M + 4]
+    vs, ws = small[M + 4 : M + 4 + nc], small[M + 4 + nc : M + 4 + 2 * nc]
+    ps, miss = small[M + 4 + 2 * nc : M + 4 + 3 * nc], small[M + 4 + 3 * nc :]
     use_p = has_cov or has_info
-    vs = np.empty(nc)
-    ws = np.empty(nc)
-    ps = np.empty(nc)
-    miss = np.empty(nc)
-    seen = np.empty(nc, dtype=np.bool_)
-    elig = np.empty(nc, dtype=np.bool_)
     for b in range(B):
         p_bad = False
         if use_p:

@@ -59,7 +59,10 @@ def _tanh(x):
 def mlp_forward(x, ws, bs, relu, width, out):
     """``out[b, a] = MLP_a(x[b, a])`` for float32 ``x`` ``(B, M, F)`` into float32 ``out``.
 
-    ``ws``: tuple of float64 ``(M, n_in, n_out)`` weights, ``bs`` of float64 ``(M, n_out)``
+    ``ws``: tuple of float32 ``(M, n_in, n_out)`` weights (the ONNX initializers, read as
+    float32: each product is formed in float64 from the exact float32 value, bit for bit
+    what float64 copies give, at half the memory traffic: 1.2x faster at M = 8, whose
+    float64 weights (580 kB) do not fit a 512 kB L2), ``bs`` of float64 ``(M, n_out)``
     biases; ``relu``: ReLU instead of tanh on the hidden layers; ``width``: the widest layer.
     """
     nb, m, nf = x.shape
@@ -87,14 +90,18 @@ def mlp_forward(x, ws, bs, relu, width, out):
                     w0, w1, w2, w3 = wa[i], wa[i + 1], wa[i + 2], wa[i + 3]
                     w4, w5, w6, w7 = wa[i + 4], wa[i + 5], wa[i + 6], wa[i + 7]
                     for j in range(n_out):
-                        acc[j] += ((h0 * w0[j] + h1 * w1[j]) + (h2 * w2[j] + h3 * w3[j])) + (
-                            (h4 * w4[j] + h5 * w5[j]) + (h6 * w6[j] + h7 * w7[j])
+                        acc[j] += (
+                            (h0 * np.float64(w0[j]) + h1 * np.float64(w1[j]))
+                            + (h2 * np.float64(w2[j]) + h3 * np.float64(w3[j]))
+                        ) + (
+                            (h4 * np.float64(w4[j]) + h5 * np.float64(w5[j]))
+                            + (h6 * np.float64(w6[j]) + h7 * np.float64(w7[j]))
                         )
                 for i in range(n8, n_in):
                     hi = h[i]
                     wi = wa[i]
                     for j in range(n_out):
-                        acc[j] += hi * wi[j]
+                        acc[j] += hi * np.float64(wi[j])
                 if layer == n_layers - 1:
                     for j in range(n_out):
                         out[b, a, j] = acc[j]
@@ -141,7 +148,7 @@ class CompiledForward:
             b = init.get(add.input[1])
             if w is None or b is None or w.ndim != 3 or b.shape != (w.shape[0], 1, w.shape[2]):
                 raise ValueError(f"not an exported DCAG MLP graph (layer weights at node {k})")
-            ws.append(np.ascontiguousarray(w, dtype=np.float64))
+            ws.append(np.ascontiguousarray(w, dtype=np.float32))
             bs.append(np.ascontiguousarray(b[:, 0, :], dtype=np.float64))
             k += 2
             if nodes[k].op_type in ("Tanh", "Relu"):

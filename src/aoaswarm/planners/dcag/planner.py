@@ -291,8 +291,9 @@ class DCAGPlanner(Planner):
     def _fallback(self, u, lp, lh, le, view, context):
         """The priority protocol; each agent remembers its own committed orbit direction."""
         B, M = u.shape
-        idx = np.arange(M)
-        own_p, own_u = lp[:, idx, idx], lh[:, idx, idx]
+        # the diagonals (each agent's own position and heading) as strided views
+        own_p = lp.reshape(B, M * M, 2)[:, :: M + 1]
+        own_u = lh.reshape(B, M * M)[:, :: M + 1]
         fc = self._wind(own_p, own_u, view.step, context)  # None in calm air: the orbit
         if self._commit is not None and self._commit.shape != (B, M):
             self._commit = None

@@ -240,37 +240,65 @@ def _kernel_constants(speed, dt, c, n_headings):
     return grid, prm
 
 
+_K = None  # the kernel module, imported (and numba loaded) on first use
+_LAST: list = [None, None]  # [context, (grid, prm)]: the last context's constants
+_FILL: dict = {}  # (B, M) -> (zero committed, all-active) placeholders, read only
+
+
+def _constants(context):
+    """:func:`_kernel_constants` of ``context``, kept for the last context (a single run's
+    decision is ~10 us: hashing the constraints for the cache was 0.5 us of it)."""
+    if _LAST[0] is not context:
+        c = _kernel_constants(context.speed, context.dt, context.constraints,
+                              context.n_headings)  # fmt: skip
+        _LAST[0], _LAST[1] = context, c
+    return _LAST[1]
+
+
+def _fill(B, M):
+    f = _FILL.get((B, M))
+    if f is None:
+        if len(_FILL) > 64:
+            _FILL.clear()
+        z, a = np.zeros((B, M)), np.ones((B, M), dtype=bool)
+        z.flags.writeable = a.flags.writeable = False
+        f = _FILL[B, M] = (z, a)
+    return f
+
+
 def _compiled_orbit(headings, positions, own_headings, estimates, context, cov, info,
                     committed, active, protocol, *, exhaustive=False, eps=1e-9):  # fmt: skip
     """:func:`._protocol_kernel.priority_orbit` (early exit) on the arguments of
     :func:`priority_filter`; ``exhaustive``: :func:`._protocol_kernel.priority_orbit_full`
     (every candidate checked: the early exit's reference); ``eps``: the ties' tolerance
     (the tests widen it to reach the early exit's fallback often)."""
-    from . import _protocol_kernel as K
+    global _K
+    if _K is None:
+        from . import _protocol_kernel
 
+        _K = _protocol_kernel
     u = np.ascontiguousarray(headings, dtype=np.float64)
     B, M = u.shape
-    grid, prm = _kernel_constants(context.speed, context.dt, context.constraints,
-                                  context.n_headings)  # fmt: skip
+    grid, prm = _constants(context)
     f64 = np.float64
-    cov_a = _ZERO22 if cov is None else np.ascontiguousarray(cov, dtype=f64)
-    info_a = _ZERO22 if info is None else np.ascontiguousarray(info, dtype=f64)
-    com = np.zeros((B, M)) if committed is None else np.ascontiguousarray(committed, dtype=f64)
-    act = np.ones((B, M), bool) if active is None else np.ascontiguousarray(active, dtype=bool)
+    zero, ones = _fill(B, M)
+    est = np.asarray(estimates, dtype=f64)
+    if est.shape[-1] != 2:
+        est = est[..., :2]
+    kernel = _K.priority_orbit_full if exhaustive else _K.priority_orbit
     out_u, out_unsafe, out_dir = np.empty((B, M)), np.empty(B, dtype=bool), np.empty((B, M))
-    kernel = K.priority_orbit_full if exhaustive else K.priority_orbit
     kernel(
         u,
         np.ascontiguousarray(positions, dtype=f64),
         np.ascontiguousarray(own_headings, dtype=f64),
-        np.ascontiguousarray(np.asarray(estimates, dtype=f64)[..., :2]),
-        cov_a,
+        np.ascontiguousarray(est),
+        _ZERO22 if cov is None else np.ascontiguousarray(cov, dtype=f64),
         cov is not None,
-        info_a,
+        _ZERO22 if info is None else np.ascontiguousarray(info, dtype=f64),
         info is not None,
-        com,
+        zero if committed is None else np.ascontiguousarray(committed, dtype=f64),
         committed is not None,
-        act,
+        ones if active is None else np.ascontiguousarray(active, dtype=bool),
         grid,
         prm,
         protocol == "priority",

@@ -4,13 +4,15 @@ What holds and is asserted: the lost UAV stays frozen, the remaining two keep fl
 localizing (the RMSE keeps falling after the loss), with both DCAG (the default picks the
 size-independent model, which leaves a lost UAV out) and CRTO (plans the active UAVs only).
 Issue 13's criterion - the remaining pair within 15 deg of the two-UAV optimum
-(``optimal_angles``: 90 deg) at step 150 in >= 80 % of runs - is NOT met and is not asserted.
-Measured with the safe planners and the safe-CRTO-labelled models (30 runs, seed 11,
-2026-12-17): within 15 deg at step 150 in 0.10 (DCAG) / 0.00 (CRTO) of runs, though every run
-passes within 15 deg (median first step 101 / 99); the angle keeps opening, median 74 / 77 deg
-at step 100 and 113 / 117 deg at step 150 (CRTO: 116-119 deg for the 10th-90th percentile of
-runs, a settled state, not a swing), with both UAVs riding the range limit (64 / 70 % of
-steps 100-150 within 30 m of R_l). No violations on the true paths (BENCHMARKS.md, "Lost UAV").
+(``optimal_angles``: 90 deg) at step 150 in >= 80 % of runs - is asserted in
+``tests/sim/test_lost_uav_regroup.py``: the planners' ``regroup`` layer (on by default,
+:mod:`aoaswarm.planners.regroup`) meets it. Without it (``regroup=False``), measured with the
+safe planners and the safe-CRTO-labelled models (30 runs, seed 11, 2026-12-17): within
+15 deg at step 150 in 0.10 (DCAG) / 0.00 (CRTO) of runs, though every run passes within
+15 deg (median first step 101 / 99); the angle keeps opening, median 74 / 77 deg at step 100
+and 113 / 117 deg at step 150 (CRTO: 116-119 deg for the 10th-90th percentile of runs, a
+settled state, not a swing), with both UAVs riding the range limit (64 / 70 % of steps
+100-150 within 30 m of R_l). No violations on the true paths (BENCHMARKS.md, "Lost UAV").
 """
 
 import numpy as np

@@ -62,6 +62,7 @@ _PLANNER_OPTIONS = (
     "max_joint",
     "variance_term",
     "safety",
+    "regroup",
 )
 
 
@@ -336,6 +337,10 @@ class CRTOPlanner(Planner):
         (:mod:`aoaswarm.planners.safety`; default True). ``False`` is the one-step
         feasibility of the paper (the negative control). Decisions where no joint choice is
         safe are flagged in :attr:`last_unsafe` (and in the simulation result).
+    regroup : bool
+        After a UAV is lost, hold the remaining swarm to phase keeping on the standoff
+        orbit (:mod:`aoaswarm.planners.regroup`; default True). ``False`` flies the
+        remaining swarm one step at a time (the negative control). No effect without a loss.
     **solver_options
         Passed to the solver (see :func:`optimize_headings`).
 
@@ -358,6 +363,7 @@ class CRTOPlanner(Planner):
         max_joint=MAX_JOINT,
         variance_term=True,
         safety=True,
+        regroup=True,
         **solver_options,
     ):
         self.objective = _choice("objective", objective, OBJECTIVES)
@@ -374,6 +380,7 @@ class CRTOPlanner(Planner):
         self.max_joint = _int("max_joint", max_joint)
         self.variance_term = parse_flag("variance_term", variance_term)
         self.safety = parse_flag("safety", safety)
+        self.regroup = parse_flag("regroup", regroup)
         self._wind = _safety.WindPredictor()
         self._dir: np.ndarray | None = None  # (B, M) orbit direction of the committed fallbacks
         #: (B,) bool of the last decision: no joint choice had a safe fallback
@@ -501,20 +508,26 @@ class CRTOPlanner(Planner):
                 view.positions, view.headings, view.estimate, context, calm=forecast is None
             )
         if view.active is not None and not np.all(view.active):  # fly the remaining swarm
-            from .active import plan_active, sub_forecast
+            from .active import plan_active, regroup_solution, sub_forecast
 
             def solve(p, h, e, runs, keep):
-                return self.solve(
+                sub = dict(
+                    info=None if info is None else info[runs],
+                    cov=None if cov is None else cov[runs],
+                    forecast=sub_forecast(forecast, runs, keep),
+                )
+                sol = self.solve(
                     p,
                     h,
                     e,
                     context,
-                    info=None if info is None else info[runs],
                     rng=rng,
-                    cov=None if cov is None else cov[runs],
-                    forecast=sub_forecast(forecast, runs, keep),
                     continuation=None if cont is None else cont[np.ix_(runs, keep)],
+                    **sub,
                 )
+                if self.regroup:  # phase keeping on the standoff orbit (planners.regroup)
+                    sol = regroup_solution(self, sol, p, h, e, context, **sub)
+                return sol
 
             u, states, feasible = plan_active(view, view.active, solve)
             self._dir = None  # (the committed directions are not tracked across lost UAVs)

@@ -99,6 +99,10 @@ class DCAGPlanner(Planner):
         Sizes of a ``model=auto`` training (:class:`.auto.AutoTraining`).
     progress : bool
         Progress bar and time estimate of a ``model=auto`` training on stderr (default true).
+    regroup : bool
+        After a UAV is lost, each agent keeps its phase slot on the standoff orbit
+        (:func:`regroup_local`, :mod:`aoaswarm.planners.regroup`; default true); false: the
+        policy's headings (the negative control). No effect without a loss.
     impl : {"numba", "numpy"}
         The features, decoding and safety filter as compiled kernels
         (:mod:`aoaswarm.planners.dcag._kernels`, default) or as the numpy reference
@@ -130,6 +134,7 @@ class DCAGPlanner(Planner):
         auto_epochs=30,
         auto_seed=0,
         progress=True,
+        regroup=True,
     ):
         self._kind = "improved"
         self.auto = isinstance(model, str) and model.strip().lower() == "auto"
@@ -165,6 +170,7 @@ class DCAGPlanner(Planner):
             seed=int(auto_seed) if str(auto_seed).strip().isdigit() else auto_seed,
         )
         self.progress = parse_flag("progress", progress)
+        self.regroup = parse_flag("regroup", regroup)
         #: where the flown policy came from with model=auto ("bundled", "cache", "trained")
         self.origin: str | None = None
         self._checked: tuple | None = None
@@ -282,6 +288,8 @@ class DCAGPlanner(Planner):
                 u = safety_filter(u, lp, lh, le, context, cis_headings=eu)
         if active is not None and not active.all() and not isinstance(policy, SetPolicy):
             u = self._fly_remaining(u, lp, lh, le, active, context)
+        if self.regroup and active is not None and not active.all():
+            u = regroup_local(u, lp, lh, le, active, context)
         if self.safety:
             u = self._fallback(u, lp, lh, le, view, context)
         if active is not None:  # a lost UAV keeps its last heading (the engine freezes it)
@@ -332,6 +340,40 @@ class DCAGPlanner(Planner):
         u = u.copy()
         u[runs] = v
         return u
+
+
+def regroup_local(u, lp, lh, le, active, context):
+    r"""Phase keeping after a loss (:mod:`aoaswarm.planners.regroup`), agent by agent.
+
+    Agent ``a`` works out the slots from what it hears: the positions ``lp[:, a]`` and
+    current headings ``lh[:, a]`` of the active UAVs (its own exact) and its own estimate
+    ``le[:, a]``; the others' phase rates are those of their current headings. If it is a
+    yielding UAV and its heading ``u[:, a]`` breaks its bound, it takes the candidate nearest
+    ``u[:, a]`` that meets it (:func:`~aoaswarm.planners.regroup.choose_nearest`); the
+    priority protocol then checks it like any other proposal.
+    """
+    from ...dynamics.kinematics import candidate_headings
+    from .. import regroup as rg
+
+    B, M = u.shape
+    n = context.n_headings
+    flat = B * M
+    pos = lp.reshape(flat, M, 2)
+    est = le.reshape(flat, -1)[:, :2]
+    act = np.repeat(active, M, axis=0)
+    roles = rg.context_roles(pos, lh.reshape(flat, M), est, act, context)
+    own = np.tile(np.arange(M), B)
+    rows = np.arange(flat)
+    cand = candidate_headings(
+        lh.reshape(flat, M)[rows, own], u_max=context.constraints.u_max, n_headings=n
+    )
+    heads = np.concatenate([u.reshape(flat)[:, None], cand], axis=1)  # (flat, n + 1)
+    hh = np.repeat(lh.reshape(flat, 1, M), n + 1, axis=1)
+    hh[rows, :, own] = heads
+    x = rg.excess(pos, hh, est, roles, context)[rows, :, own]
+    new = rg.choose_nearest(u.reshape(flat), cand, x)
+    keep = ~roles.yielding[rows, own]
+    return np.where(keep, u.reshape(flat), new).reshape(B, M)
 
 
 def local_view(view: SwarmView):

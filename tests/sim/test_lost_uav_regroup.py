@@ -111,6 +111,16 @@ def test_nothing_yields_before_a_uav_reaches_the_orbit_or_with_one_left():
     assert not _roles(pos, head, [True, False]).yielding.any()
 
 
+def test_the_planners_regroup_a_pair_only():
+    ctx = _ctx()
+    for phases, want in (([0.0, 117.0], True), ([0.0, 40.0, 150.0, 260.0], False)):
+        pos, head = _on_orbit(phases, ranges=RL + 20.0)
+        act = np.ones((1, len(phases)), bool)
+        got = rg.context_roles(pos[None], head[None], np.zeros((1, 2)), act, ctx).yielding
+        assert got.any() == want
+    assert rg.MAX_ACTIVE == 2
+
+
 def test_choose_nearest_keeps_a_compliant_proposal_else_the_nearest_or_the_least():
     cand = np.array([[0.0, 0.1, 0.2, 0.3]] * 3)
     prop = np.array([0.25, 0.25, 0.25])
@@ -186,7 +196,7 @@ def _within(res, t=150):
 def test_lost_uav_the_remaining_pair_regroups_to_the_optimum(planner):
     res = _lost(planner, True)
     share = _within(res).mean()
-    assert share >= 0.8, share  # measured 1.00 (CRTO) / 0.97 (DCAG), seed 4711
+    assert share >= 0.8, share  # measured 1.00 (CRTO) / 0.93 (DCAG), seed 4711
     s = res.safety.summary()
     assert s["violating_runs"] == 0, s
     off = _lost(planner, False)

@@ -57,6 +57,15 @@ its network's heading (:func:`choose_nearest`), which then goes through the prio
 protocol. If no candidate meets the bound, the UAV takes the one that loses the most phase.
 Safety comes first: CRTO takes no candidate less safe than its own choice, and the DCAG
 protocol filters every heading.
+
+**Scope and cost.** The planners apply the layer to a swarm reduced to a pair
+(:data:`MAX_ACTIVE`); :func:`roles` takes any number. Regrouping buys the instantaneous
+geometry, not the accumulated one. A pair that orbits at a fixed angle turns the geometry
+with it, and over one turn :math:`\sum_k u_\perp u_\perp^T` is isotropic whatever the
+angle, so the accumulated information grows at the same rate at 117 deg as at 90 deg. The
+excursion that regroups it is paid in range. Measured for the paper's pair (BENCHMARKS, "Lost
+UAV"): the instantaneous CRLB trace is 1.26x smaller at 90 deg, but the accumulated bound is
+4 % larger at step 200 and 2 % larger at step 300.
 """
 
 from __future__ import annotations
@@ -67,6 +76,13 @@ import numpy as np
 
 from ..core.angles import wrap_pi
 from .safety import turn_radius
+
+#: the planners regroup a swarm reduced to at most this many active UAVs. Measured (10 runs,
+#: seed 5, 5 UAVs from the paper's start, UAV 2 lost at step 60, 250 steps): with four left
+#: the fan had not formed by the end (median :math:`|\overline{e^{2i\varphi}}|` 0.78 -> 0.25
+#: for CRTO) and the UAVs flew wide (median range 1357 vs 1018 m), the accumulated bound 37 %
+#: worse (0.649 vs 0.474 m); for a pair it costs 2-10 % and meets issue 13 (BENCHMARKS)
+MAX_ACTIVE = 2
 
 
 def tau_steps(u_max: float) -> int:
@@ -130,7 +146,18 @@ class Roles:
     yielding: np.ndarray
 
 
-def roles(positions, dphi, estimate, active, *, r_low: float, r_on: float, tau: float, rate: float):
+def roles(
+    positions,
+    dphi,
+    estimate,
+    active,
+    *,
+    r_low: float,
+    r_on: float,
+    tau: float,
+    rate: float,
+    max_active: int | None = None,
+):
     r"""Slots, errors and the yielding UAVs of every run (module docstring).
 
     Parameters
@@ -149,6 +176,8 @@ def roles(positions, dphi, estimate, active, *, r_low: float, r_on: float, tau: 
         Time constant [steps].
     rate : float
         The reference's projected phase rate :math:`v_0 T / R_l` [rad/step].
+    max_active : int, optional
+        Act only in runs with at most this many active UAVs (None: any number).
 
     Returns
     -------
@@ -183,12 +212,14 @@ def roles(positions, dphi, estimate, active, *, r_low: float, r_on: float, tau: 
     err = np.where(act, dev - dev[cols, ref][:, None], 0.0)
     bound = rate - err / tau
     on = (m >= 2) & (np.where(act, r, np.inf).min(axis=1) <= r_on)
+    if max_active is not None:
+        on &= m <= max_active
     return Roles(s, err, ref, bound, on[:, None] & act & (err > 0.0))
 
 
 def context_roles(positions, headings, estimate, active, context) -> Roles:
-    """:func:`roles` with the phase steps of ``headings`` and the limits of a
-    :class:`~aoaswarm.planners.base.PlanningContext`."""
+    """:func:`roles` with the phase steps of ``headings``, the limits of a
+    :class:`~aoaswarm.planners.base.PlanningContext` and :data:`MAX_ACTIVE`."""
     c = context.constraints
     dphi, _ = phase_steps(
         positions, headings, estimate[..., None, :], speed=context.speed, dt=context.dt
@@ -203,6 +234,7 @@ def context_roles(positions, headings, estimate, active, context) -> Roles:
         r_on=c.r_low + rho,
         tau=tau_steps(c.u_max),
         rate=context.speed * context.dt / c.r_low,
+        max_active=MAX_ACTIVE,
     )
 
 

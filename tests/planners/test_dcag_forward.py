@@ -119,13 +119,44 @@ def _context():
 
 
 @pytest.mark.slow
-def test_closed_loop_100_runs_same_decisions_compiled_or_onnxruntime(monkeypatch):
-    # paper-2uav, 100 runs x 200 steps: every step's swarm decision through the compiled
-    # forward pass, then through onnxruntime; the flown paths must be identical
-    scenario = preset("paper-2uav").with_updates(runs=100, steps=200)
+@pytest.mark.parametrize("m", [2, 3])
+def test_closed_loop_100_runs_same_decisions_compiled_or_onnxruntime(monkeypatch, m):
+    # the bundled per-M "classes" models, 100 runs x 200 steps: every step's swarm decision
+    # through the compiled forward pass, then through onnxruntime; the flown paths must be
+    # identical. The planner is asked for the per-M model by name: the default flies the
+    # size-independent model (onnxruntime only), which would compare onnxruntime with itself
+    scenario = preset(f"paper-{m}uav").with_updates(runs=100, steps=200)
     monkeypatch.setattr(forward, "DEFAULT_FORWARD", "compiled")
-    compiled = run_simulation(scenario, planner=DCAGPlanner("improved"), seed=0)
+    planner = DCAGPlanner("improved")
+    compiled = run_simulation(scenario, planner=planner, seed=0)
+    assert isinstance(planner.policy, DCAGPolicy) and planner.policy._compiled
     monkeypatch.setattr(forward, "DEFAULT_FORWARD", "onnxruntime")
-    ort = run_simulation(scenario, planner=DCAGPlanner("improved"), seed=0)
+    planner = DCAGPlanner("improved")
+    ort = run_simulation(scenario, planner=planner, seed=0)
+    assert planner.policy._compiled is None  # onnxruntime only
     np.testing.assert_array_equal(compiled.headings, ort.headings)
     np.testing.assert_array_equal(compiled.positions, ort.positions)
+
+
+@pytest.mark.parametrize("m", [2, 3])
+def test_paper_mode_continuous_heads_compiled_within_1e5_rad_of_onnxruntime(m):
+    # the paper-mode models decode a continuous heading (the "dual" head): the compiled
+    # pass's ~1e-6 difference from onnxruntime's float32 moves a heading by ~1e-7 rad, so
+    # flown paths cannot be bit-identical (measured, 100 x 200 paper-2uav: 92 % of the
+    # headings differ, the turn-limited dynamics amplify the first ulps); on the same
+    # views the decisions agree within 1e-5 rad (measured: 7 % of them differ, by at most
+    # 8.9e-7 / 6.0e-7 rad at M = 2 / 3)
+    from aoaswarm.planners.dcag.features import full_view
+
+    path = Path(forward.__file__).parents[2] / "models" / f"dcag_paper_m{m}.onnx"
+    comp, ort = DCAGPolicy.load(path), DCAGPolicy.load(path)
+    comp.forward, ort.forward = "compiled", "onnxruntime"
+    rng = np.random.default_rng(m)
+    B = 20_000  # random swarms 1-15 km from the emitter, random headings
+    pos = rng.uniform(-15000.0, 15000.0, (B, 1, 2)) + rng.normal(0.0, 500.0, (B, m, 2))
+    lp, lh, le = full_view(pos, rng.uniform(-np.pi, np.pi, (B, m)), rng.normal(0, 300, (B, 2)))
+    u_c, u_o = comp.decide(lp, lh, le), ort.decide(lp, lh, le)
+    assert comp._compiled
+    diff = np.abs(np.angle(np.exp(1j * (u_c - u_o))))
+    assert diff.max() <= 1e-5, diff.max()
+    assert (diff > 0).any()  # the two passes do differ: the test compares two things

@@ -128,3 +128,66 @@ def test_closed_loop_decisions_are_the_same_with_the_early_exit(monkeypatch, nam
     full = run_simulation(scenario, planner=DCAGPlanner(), seed=3)
     np.testing.assert_array_equal(lazy.headings, full.headings)
     np.testing.assert_array_equal(lazy.positions, full.positions)
+
+
+def _best_interleaved(fns, n, rounds=7):
+    """Least thread-CPU time per call of each function, rounds interleaved (a loaded VM's
+    slow phases reach all of them alike)."""
+    import time
+
+    best = [np.inf] * len(fns)
+    for _ in range(rounds):
+        for k, fn in enumerate(fns):
+            fn()
+            t0 = time.thread_time()
+            for _ in range(n):
+                fn()
+            best[k] = min(best[k], (time.thread_time() - t0) / n)
+    return best
+
+
+@pytest.mark.slow
+def test_early_exit_is_faster_than_checking_every_candidate():
+    # M = 8, 100 runs of the benchmark's swarm (all proposals safe, as mostly in flight):
+    # measured 2.5 vs 34 us per run (13x, 2-core VM at load ~10); asked >= 4x, which a
+    # loaded machine leaves, and the exhaustive check cannot reach
+    from aoaswarm.learning.bench import _state
+    from aoaswarm.learning.dataset import default_context
+
+    ctx = default_context()
+    v = _state(100, 8, np.random.default_rng(0))
+    d = np.arange(8)
+    pos, head = v.local_positions[:, d, d], v.local_headings[:, d, d]
+    args = (head, pos, head, v.local_estimates, ctx, None, v.info, None, None, "priority")
+    t_fast, t_full = _best_interleaved(
+        [lambda: P._compiled_orbit(*args), lambda: P._compiled_orbit(*args, exhaustive=True)], 20
+    )
+    assert t_full / t_fast >= 4.0, (t_fast, t_full)
+
+
+@pytest.mark.slow
+def test_single_run_decision_with_the_compiled_forward_against_a_bare_numpy_forward():
+    # issue 15's yardstick at M = 8 (bench_dcag's untrained 64x64 nets, one run): the whole
+    # decision (view check, features, compiled forward, decoding, filter, protocol) over a
+    # bare numpy float32 forward of the same nets; measured 2.2-2.4 (was 4.6 before the
+    # early exit); the issue asks <= 1 (not met, BENCHMARKS.md dcag); this guards 3.5
+    import tempfile
+    from pathlib import Path
+
+    from aoaswarm.learning.bench import _numpy_forward, _policy_for, _state
+    from aoaswarm.learning.dataset import default_context
+    from aoaswarm.planners.dcag.policy import DCAGPolicy
+
+    ctx = default_context()
+    rng = np.random.default_rng(0)
+    with tempfile.TemporaryDirectory() as tmp:
+        policy, _ = _policy_for(8, ctx, Path(tmp))
+    cf = DCAGPolicy(policy._model, source=policy.source)
+    cf.forward = "compiled"
+    planner = DCAGPlanner(cf)
+    planner.reset(batch=1, n_uavs=8, context=ctx)
+    one = _state(1, 8, rng)
+    t_plan, t_bare = _best_interleaved(
+        [lambda: planner.plan(one, ctx, rng), _numpy_forward(policy, one)], 300
+    )
+    assert t_plan / t_bare <= 3.5, (t_plan, t_bare)

@@ -18,7 +18,11 @@ model): within 1e-6 x max(1, |y|) of a float64 numpy forward (the final float32 
 onnxruntime, float32 throughout, is itself up to 9.2e-6 off that reference for the 64x64
 nets (outputs up to 26), so compiled and onnxruntime differ by up to 9.5e-6 (4.5e-6
 relative; 1.0-1.7e-6 for the paper-mode nets); class decisions equal wherever the top two
-logits are not within 1e-4; flown paths identical in a 100-run x 200-step closed loop.
+logits are not within 1e-4; flown paths identical in a 100-run x 200-step closed loop for
+the bundled "classes" models (M = 2, 3). The paper-mode models' continuous ("dual") heads
+move with the ~1e-6 output difference (decisions within 9e-7 rad of onnxruntime's on the
+same views), so their flown paths part after a few steps. The size-independent model
+(:mod:`.setpolicy`) has no compiled pass: onnxruntime evaluates it.
 
 ``tanh`` uses :math:`\tanh|x| = (1 - e)/(1 + e)`, :math:`e = e^{-2|x|}`, with the
 polynomial ``exp_neg`` of :mod:`._kernels` (2 ulp; absolute error of tanh < 1e-15).

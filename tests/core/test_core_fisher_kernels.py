@@ -44,6 +44,22 @@ def test_compiled_and_chunked_kernels_equal_the_numpy_kernel_bit_for_bit(noise_n
                     np.testing.assert_array_equal(got, want, err_msg=f"{kernel} {output}")
 
 
+@pytest.mark.parametrize("m", range(1, 10))
+def test_compiled_offsets_block_transposes_every_tile_shape(m):
+    # the 4 x 4 shuffle tiles, the leftover receivers (m % 4) and configurations (k % 4)
+    from aoaswarm.core import _fisher_kernels as kern
+
+    rng = np.random.default_rng(m)
+    s, t = rng.normal(0.0, 1e4, (23, m, 2)), rng.normal(0.0, 1e4, (23, 2))
+    for i0, k in ((0, 23), (0, 1), (3, 4), (5, 7), (16, 7), (2, 20)):
+        xb, yb = np.full((m, 25), np.nan), np.full((m, 25), np.nan)
+        kern._offsets_block(s, t, i0, k, xb, yb)
+        sl = slice(i0, i0 + k)
+        np.testing.assert_array_equal(xb[:, :k], (t[sl, None, 0] - s[sl, :, 0]).T)
+        np.testing.assert_array_equal(yb[:, :k], (t[sl, None, 1] - s[sl, :, 1]).T)
+        assert np.isnan(xb[:, k:]).all() and np.isnan(yb[:, k:]).all()  # nothing beyond k
+
+
 def test_public_functions_give_the_same_bits_whichever_kernel_they_pick(monkeypatch):
     rng = np.random.default_rng(7)
     s, t = random_scene(rng, 6, (3, 50))
@@ -155,12 +171,8 @@ def test_public_trace_crlb_at_least_0p9x_its_chunked_kernel(big_batch):
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(
-    strict=False,
-    reason="issue 15's 3x target is not met reliably: 2.67x on a quiet 2-core AMD EPYC VM "
-    "(compiled 0.0189 s, chunked 0.0503 s, 2026-12-17), 2.2-4.6x under load; the issue stays open",
-)
 def test_compiled_trace_crlb_at_least_3x_the_chunked_numpy_kernel(big_batch):
+    # issue 15's ratio target; 3.9-6.3x measured on the 2-core AMD EPYC VM (BENCHMARKS.md)
     s, t = big_batch
     noise = RangeDependentNoise()
     compiled, chunked = _paired_best(
@@ -169,4 +181,4 @@ def test_compiled_trace_crlb_at_least_3x_the_chunked_numpy_kernel(big_batch):
             lambda: fisher.evaluate(s, t, noise, samples=50, kernel="chunked"),
         ]
     )
-    assert chunked / compiled >= 3.0, (compiled, chunked)
+    assert chunked / compiled >= 3.0, f"{chunked / compiled:.2f}x ({compiled=}, {chunked=})"

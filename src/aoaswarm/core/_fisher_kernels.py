@@ -16,6 +16,17 @@ Noise models with a closed form here: :class:`~aoaswarm.core.noise.RangeDependen
 :class:`~aoaswarm.core.noise.ConstantNoise` (``kind = 1``: :math:`c = 1/(\sigma^2 r^2)`,
 :math:`w = -c / r^2`). Any other model takes the numpy path.
 
+Layout: the sensors arrive configuration-major ``(n, M, 2)``; each block of :data:`BLOCK`
+configurations is first transposed to receiver-major rows (the offsets ``dx``, ``dy`` of
+receiver ``j`` for every configuration of the block), tiles of 4 configurations x 4
+receivers at a time with vector shuffles (:func:`_tile4`; the same subtraction
+``t - s`` per element, so the same bits), which made the kernel ~15 % faster on cached
+data (BENCHMARKS.md, fisher); the remaining receivers and configurations are copied one by
+one. While a block is computed, the lines of the block :data:`AHEAD` blocks on are
+prefetched, a share before each receiver row (:func:`_prefetch`): from memory the kernel
+was ~15-20 % faster with it (the hardware prefetcher does not run ahead while the block is
+computed from L1).
+
 Imported lazily by :mod:`aoaswarm.core.fisher` (numba's import costs ~0.3-0.6 s); compiled
 on first use and cached on disk (``cache=True``).
 """
@@ -24,6 +35,10 @@ from __future__ import annotations
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
 
 #: output modes of :func:`evaluate`
 MODES = {"trace": 0, "det": 1, "max_eig": 2, "det_fim": 3, "sums": 4}
@@ -32,7 +47,105 @@ SINGULAR_RTOL = 1e-12  # = aoaswarm.core.fisher.SINGULAR_RTOL (kept here: numba'
 
 
 #: configurations per block: the block's receiver-major rows (3 x M x BLOCK doubles) stay in L1
-BLOCK = 128
+BLOCK = 64
+
+#: prefetch distance in blocks (BENCHMARKS.md, fisher)
+AHEAD = 2
+
+
+_V4 = ir.VectorType(ir.DoubleType(), 4)
+
+
+@intrinsic
+def _tile4(typingctx, sf, a, per, tf, ta, xf, yf, o, w):
+    """Offsets of 4 configurations x 4 receivers, transposed: for ``c, j < 4``
+    ``xf[o + j w + c] = tf[ta + 2c] - sf[a + c per + 2j]`` and ``yf`` the same with ``+ 1``
+    (flat float64 arrays; ``sf``/``tf`` the sensors/emitters, ``xf``/``yf`` the block rows).
+    Loads 10 and stores 8 vectors of 4 doubles, transposed by shuffles."""
+    sig = types.void(sf, a, per, tf, ta, xf, yf, o, w)
+
+    def codegen(context, builder, signature, args):
+        ptrs = {
+            k: context.make_array(signature.args[k])(context, builder, args[k]).data
+            for k in (0, 3, 5, 6)
+        }
+        a_, per_, ta_, o_, w_ = args[1], args[2], args[4], args[7], args[8]
+        i64 = ir.IntType(64)
+        vp = _V4.as_pointer()
+
+        def at(k, off):
+            return builder.bitcast(builder.gep(ptrs[k], [off]), vp)
+
+        def shuf(x, y, mask):
+            return builder.shuffle_vector(x, y, ir.Constant(ir.VectorType(ir.IntType(32), 4), mask))
+
+        def even_odd(k, off):  # (v[0], v[2], v[4], v[6]), (v[1], v[3], v[5], v[7]) at off
+            v0 = builder.load(at(k, off), align=8)
+            v1 = builder.load(at(k, builder.add(off, ir.Constant(i64, 4))), align=8)
+            return shuf(v0, v1, [0, 2, 4, 6]), shuf(v0, v1, [1, 3, 5, 7])
+
+        tx, ty = even_odd(3, ta_)
+        rows = [
+            even_odd(0, builder.add(a_, builder.mul(per_, ir.Constant(i64, c)))) for c in range(4)
+        ]
+        for comp, tv, dst in ((0, tx, 5), (1, ty, 6)):
+            r0, r1, r2, r3 = (r[comp] for r in rows)  # row c: receivers j .. j + 3 of config c
+            q0, q1 = shuf(r0, r1, [0, 4, 2, 6]), shuf(r0, r1, [1, 5, 3, 7])
+            q2, q3 = shuf(r2, r3, [0, 4, 2, 6]), shuf(r2, r3, [1, 5, 3, 7])
+            cols = (
+                shuf(q0, q2, [0, 1, 4, 5]),
+                shuf(q1, q3, [0, 1, 4, 5]),
+                shuf(q0, q2, [2, 3, 6, 7]),
+                shuf(q1, q3, [2, 3, 6, 7]),
+            )
+            for j, col in enumerate(cols):  # column j: receiver j of configs c .. c + 3
+                off = builder.add(o_, builder.mul(w_, ir.Constant(i64, j)))
+                builder.store(builder.fsub(tv, col), at(dst, off), align=8)
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@intrinsic
+def _prefetch(typingctx, arr, idx):
+    """Prefetch the cache line of ``arr[idx]`` (flat float64 array) for reading."""
+    sig = types.void(arr, idx)
+
+    def codegen(context, builder, signature, args):
+        data = context.make_array(signature.args[0])(context, builder, args[0]).data
+        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        fnty = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fnty, "llvm.prefetch.p0i8")
+        ptr = builder.bitcast(builder.gep(data, [args[1]]), i8p)
+        # read, highest locality, data cache; a prefetch never faults (any address is fine)
+        builder.call(fn, [ptr, ir.Constant(i32, 0), ir.Constant(i32, 3), ir.Constant(i32, 1)])
+        return context.get_dummy_value()
+
+    return sig, codegen
+
+
+@numba.njit(cache=True, error_model="numpy", nogil=True)
+def _offsets_block(s, t, i0, k, xb, yb):
+    """``xb[j, l] = t[i0 + l, 0] - s[i0 + l, j, 0]`` (``yb``: component 1) for ``l < k``."""
+    m = s.shape[1]
+    per = 2 * m
+    sf, tf = s.reshape(-1), t.reshape(-1)
+    xf, yf = xb.reshape(-1), yb.reshape(-1)
+    w = xb.shape[1]
+    m4, k4 = m - m % 4, k - k % 4
+    for l in range(0, k4, 4):
+        for j in range(0, m4, 4):
+            _tile4(sf, (i0 + l) * per + 2 * j, per, tf, 2 * (i0 + l), xf, yf, j * w + l, w)
+        for j in range(m4, m):
+            for c in range(l, l + 4):
+                xb[j, c] = t[i0 + c, 0] - s[i0 + c, j, 0]
+                yb[j, c] = t[i0 + c, 1] - s[i0 + c, j, 1]
+    for l in range(k4, k):
+        tx = t[i0 + l, 0]
+        ty = t[i0 + l, 1]
+        for j in range(m):
+            xb[j, l] = tx - s[i0 + l, j, 0]
+            yb[j, l] = ty - s[i0 + l, j, 1]
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True)
@@ -74,16 +187,20 @@ def evaluate(s, t, out, mode, kind, p0, p1, p2, samples, variance_term):
     cb = np.empty((m, BLOCK))
     xb = np.empty((m, BLOCK))  # dx, then d cos(2 phi)
     yb = np.empty((m, BLOCK))  # dy, then d sin(2 phi) / 2
+    sf, tf = s.reshape(-1), t.reshape(-1)
+    per = 2 * m
+    share = 8 * ((BLOCK * per + 8 * m - 1) // (8 * m))  # doubles prefetched per receiver row
     for i0 in range(0, n, BLOCK):
         k = min(BLOCK, n - i0)
         # offsets, transposed to receiver-major rows (the same subtraction as numpy's)
-        for l in range(k):
-            tx = t[i0 + l, 0]
-            ty = t[i0 + l, 1]
-            for j in range(m):
-                xb[j, l] = tx - s[i0 + l, j, 0]
-                yb[j, l] = ty - s[i0 + l, j, 1]
+        _offsets_block(s, t, i0, k, xb, yb)
+        ahead = i0 + AHEAD * BLOCK
+        for q in range(2 * ahead, min(2 * (ahead + BLOCK), tf.size), 8):
+            _prefetch(tf, q)
         for j in range(m):
+            lo = ahead * per + j * share
+            for q in range(lo, min(lo + share, sf.size), 8):
+                _prefetch(sf, q)
             xr, yr, cr = xb[j], yb[j], cb[j]
             if kind == 0 and variance_term:
                 for l in range(k):

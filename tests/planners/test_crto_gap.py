@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 from test_crto import random_states  # same directory (pytest rootdir import)
 
+from aoaswarm.core.noise import ConstantNoise, RangeDependentNoise
 from aoaswarm.planners import safety as S
 from aoaswarm.planners.crto import bnb
 from aoaswarm.planners.crto import fast as F
@@ -78,6 +79,32 @@ def test_compiled_tables_equal_the_numpy_reference(M, safety):
         )
     assert np.array_equal(new.pair_active, ref.pair_active)
     assert ref.pair_active.any() or M == 1  # the pair tables are exercised
+
+
+class _SquareLawNoise(RangeDependentNoise):
+    """A subclass: no closed form in the compiled kernels (the numpy terms are used)."""
+
+
+@pytest.mark.parametrize("noise", [RangeDependentNoise(), ConstantNoise(), _SquareLawNoise()])
+@pytest.mark.parametrize("variance_term", [True, False])
+def test_compiled_information_terms_equal_the_numpy_ones(noise, variance_term):
+    # the same bits: both noise models with a closed form, both sides of r0, a prior, and a
+    # candidate exactly on the estimate (no information); a subclass takes the numpy terms
+    rng = np.random.default_rng(11)
+    B, M = 12, 4
+    pos, head, est = bench_states(rng, B, M)
+    pos[:4] = est[:4, None] + rng.normal(0.0, 300.0, (4, M, 2))  # within r0 of the estimate
+    head[0, 0] = 0.0
+    est[0] = pos[0, 0] + np.array([CTX.speed * CTX.dt, 0.0])  # candidate 15 lands on it
+    prior = rng.normal(0.0, 1e-4, (B, 2, 2))
+    kw = dict(
+        speed=CTX.speed, dt=CTX.dt, constraints=CTX.constraints, noise=noise, samples=7,
+        n_headings=31, criterion="trace", prior_info=prior, variance_term=variance_term,
+    )  # fmt: skip
+    ref, new = build_problem(pos, head, est, **kw), F.build_problem(pos, head, est, **kw)
+    assert ref.c[0, 0, 15] == 0.0
+    for f in ("c", "x", "y", "prior"):
+        np.testing.assert_array_equal(getattr(new, f), getattr(ref, f), err_msg=f)
 
 
 def test_compiled_orbit_tables_equal_safety_fallback_tables():

@@ -257,9 +257,10 @@ def _run_starts(cs, xs, ys, ps, us, qs, ac, rows, code, max_sweeps, max_rounds, 
 @numba.njit(**_JIT)
 def solve(c, x, y, prior, un, pair, act, code, starts, max_sweeps, max_rounds, pair_starts, rescue):
     """Fast solver over a batch: ``c, x, y, un (B, M, n)``, ``prior (B, 3)``,
-    ``pair (B, M, M, n, n)``, ``act (B, M, M)``, extra ``starts (B, R, M)`` after the five
-    structured ones (straight, two Jacobi steps, both extreme turns); ``rescue (Q, M)``:
-    starts run only where the best of those still violates a constraint.
+    ``pair (B, M, M, n, n)``, ``act (B, M, M)``, extra ``starts (B, R, M)`` (or
+    ``(1, R, M)``: the same for every state) after the five structured ones (straight, two
+    Jacobi steps, both extreme turns); ``rescue (Q, M)``: starts run only where the best of
+    those still violates a constraint.
 
     Returns ``(index (B, M), evaluations per state summed over the batch)``.
     """
@@ -284,9 +285,10 @@ def solve(c, x, y, prior, un, pair, act, code, starts, max_sweeps, max_rounds, p
                 j, _, _, _, _ = _best_move(cs, xs, ys, us, qs, ac, rows[r - 1], S, i, code)
                 rows[r, i] = j
             evals += 2 * M * n
+        ss = s if starts.shape[0] > 1 else 0
         for r in range(starts.shape[1]):
             for i in range(M):
-                rows[R0 + r, i] = starts[s, r, i]
+                rows[R0 + r, i] = starts[ss, r, i]
         best, bv, bf, e = _run_starts(
             cs, xs, ys, ps, us, qs, ac, rows, code, max_sweeps, max_rounds, pair_starts
         )

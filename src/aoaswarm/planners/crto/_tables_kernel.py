@@ -2,9 +2,13 @@ r"""Compiled copy of the CRTO problem tables in calm air (:func:`.base.build_pro
 
 :func:`build_problem` returns the :class:`~.base.HeadingProblem` that
 :func:`.base.build_problem` returns for ``forecast=None``, with the per-candidate geometry
-and the violation tables computed in two numba kernels instead of ~100 small numpy
-operations (the information terms still come from
-:func:`aoaswarm.core.fisher.coefficients`, any noise model). The numpy builder and
+and the violation tables computed in numba kernels instead of ~100 small numpy
+operations. The information terms are compiled too for the noise models with a closed form
+in :mod:`aoaswarm.core._fisher_kernels` (range-dependent and constant noise: the expressions
+of :func:`aoaswarm.core.fisher.coefficients` in the same order, so the same bits); any other
+model takes :func:`aoaswarm.core.fisher.coefficients`. The constants of a constraint set
+(candidate offsets, tightened limits, turn radius) are cached per set, and ``pair_active``
+is found while the pair tables are filled. The numpy builder and
 :mod:`aoaswarm.planners.safety` stay the reference: a test compares every table with
 theirs, so a change of the formulas there makes it fail until this copy follows.
 
@@ -30,11 +34,14 @@ holding all candidates' circles can break a limit.
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numba
 import numpy as np
 
+from ...core._fisher_batch import _noise_params
 from .. import safety as _safety
-from .base import HeadingProblem, candidate_information
+from .base import HeadingProblem, candidate_information, prior_sums
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 _TWO_PI = 2.0 * np.pi
@@ -73,8 +80,43 @@ def _geometry(p, u, e, off, step, cand, nxt, on_top):
 
 
 @numba.njit(**_JIT)
-def _plain_tables(p, nxt, e, reach, r_low, r_high, c_low, c_high, unary, pair):
-    """One-step violation tables (module docstring, without safety)."""
+def _information(flat, e, on_top, kind, p0, p1, p2, samples, variance_term, c, x, y):
+    """``c, x, y (B, M n)`` of :func:`.base.candidate_information` for a closed-form noise
+    model (``kind``, ``p0..p2`` as :func:`aoaswarm.core._fisher_batch._noise_params`): per
+    candidate, with ``dx, dy`` = estimate - position, ``g`` and ``h`` of the noise model
+    times ``samples``, ``c = g + h``, ``d = h - g``, ``x = d (dx^2 - dy^2) / r^2``,
+    ``y = d (2 dx dy) / r^2``; 0 for a candidate on top of the estimate."""
+    B, L = on_top.shape
+    for b in range(B):
+        for q in range(L):
+            if on_top[b, q]:
+                c[b, q] = 0.0
+                x[b, q] = 0.0
+                y[b, q] = 0.0
+                continue
+            dx = e[b, 0] - flat[b, q, 0]
+            dy = e[b, 1] - flat[b, q, 1]
+            r2 = dx * dx + dy * dy
+            if kind == 0:
+                u = 1.0 / r2
+                far = r2 > p0
+                g = u * (u * p1) if far else u * p2
+                h = 2.0 * u if far and variance_term else 0.0
+            else:
+                g = 1.0 / (p0 * r2)
+                h = 0.0
+            g = samples * g
+            h = samples * h
+            d = h - g
+            c[b, q] = g + h
+            x[b, q] = d * ((dx * dx - dy * dy) / r2)
+            y[b, q] = d * (2.0 * dx * dy / r2)
+
+
+@numba.njit(**_JIT)
+def _plain_tables(p, nxt, e, reach, r_low, r_high, c_low, c_high, unary, pair, act):
+    """One-step violation tables (module docstring, without safety); ``act`` the pairs with
+    a non-zero entry."""
     B, M, n, _ = nxt.shape
     for b in range(B):
         for i in range(M):
@@ -94,14 +136,18 @@ def _plain_tables(p, nxt, e, reach, r_low, r_high, c_low, c_high, unary, pair):
                         dy = nxt[b, i, s, 1] - nxt[b, k, t, 1]
                         d = np.sqrt(dx * dx + dy * dy)
                         v = max(c_low - d, 0.0) + max(d - c_high, 0.0)
-                        pair[b, i, k, s, t] = v
-                        pair[b, k, i, t, s] = v
+                        if v > 0.0:  # the table starts at 0
+                            pair[b, i, k, s, t] = v
+                            pair[b, k, i, t, s] = v
+                            act[b, i, k] = True
+                            act[b, k, i] = True
 
 
 @numba.njit(**_JIT)
-def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, unary, pair):
+def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, unary, pair, act):
     """Calm-orbit fallback tables (module docstring, with safety); ``lim`` = (u_max, r_low,
-    r_high, c_low, c_high) already tightened by the slack."""
+    r_high, c_low, c_high) already tightened by the slack; ``pair`` starts at 0, ``act``
+    gets the pairs with a non-zero entry."""
     B, M, n = cand.shape
     u_max, r_low, r_high, c_low, c_high = lim[0], lim[1], lim[2], lim[3], lim[4]
     cosh = np.cos(0.5 * u_max)
@@ -193,8 +239,6 @@ def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, un
                         dist = np.sqrt(dx * dx + dy * dy)
                         if far_lo <= dist <= far_hi:
                             # both orbits stay within [c_l, c_h]: every bound below gives 0
-                            pair[b, i, k, s, t] = 0.0
-                            pair[b, k, i, t, s] = 0.0
                             continue
                         if turn[i, s] == turn[k, t]:
                             amp = two_rho * np.abs(sa * cb - ca * sb)
@@ -206,28 +250,27 @@ def _orbit_tables(p, cand, nxt, e, off, cov, has_cov, lim, rho, k_sigma, cap, un
                             dmin = np.sqrt(max(dist * dist - proj * proj, 0.0) + along * along)
                             dmax = dist + two_rho
                         v = max(c_low - dmin, 0.0) + max(dmax - c_high, 0.0)
-                        pair[b, i, k, s, t] = v
-                        pair[b, k, i, t, s] = v
-
-
-@numba.njit(**_JIT)
-def _active(pair):
-    B, M = pair.shape[0], pair.shape[1]
-    n = pair.shape[3]
-    act = np.zeros((B, M, M), dtype=np.bool_)
-    for b in range(B):
-        for i in range(M):
-            for k in range(M):
-                if i == k:
-                    continue
-                for s in range(n):
-                    for t in range(n):
-                        if pair[b, i, k, s, t] > 0.0:
+                        if v > 0.0:
+                            pair[b, i, k, s, t] = v
+                            pair[b, k, i, t, s] = v
                             act[b, i, k] = True
-                            break
-                    if act[b, i, k]:
-                        break
-    return act
+                            act[b, k, i] = True
+
+
+@lru_cache(maxsize=64)
+def _constants(u_max, r_low, r_high, c_low, c_high, n, speed, dt):
+    """Per constraint set and grid: candidate offsets, the wrapped offsets of the safety
+    tables, the limits tightened by the slack and the turn radius (read-only arrays)."""
+    from ...dynamics.constraints import Constraints
+
+    off = np.linspace(-u_max, u_max, n) if n > 1 else np.zeros(1)
+    wrapped = np.pi - np.mod(np.pi - off, _TWO_PI)  # wrap_pi(0 + off), as the reference
+    wrapped = np.where(wrapped <= -np.pi, wrapped + _TWO_PI, wrapped)
+    lim = _safety.with_slack(Constraints(u_max, r_low, r_high, c_low, c_high))
+    lims = np.array([lim.u_max, lim.r_low, lim.r_high, lim.c_low, lim.c_high])
+    for a in (off, wrapped, lims):
+        a.flags.writeable = False
+    return off, wrapped, lims, _safety.turn_radius(speed, dt, lim.u_max)
 
 
 def build_problem(
@@ -254,35 +297,44 @@ def build_problem(
     B, M, _ = p.shape
     n = n_headings
     c0 = constraints
-    off = np.linspace(-c0.u_max, c0.u_max, n) if n > 1 else np.zeros(1)
+    off, wrapped, lims, rho = _constants(
+        c0.u_max, c0.r_low, c0.r_high, c0.c_low, c0.c_high, n, float(speed), float(dt)
+    )
     cand = np.empty((B, M, n))
     nxt = np.empty((B, M, n, 2))
     on_top = np.empty((B, M * n), dtype=np.bool_)
     flat = _geometry(p, u, e, off, float(speed * dt), cand, nxt, on_top)
-    c, x, y, prior = candidate_information(
-        flat, e, noise, samples, variance_term, on_top, (B, M, n), prior_info
-    )
+    params = _noise_params(noise)
+    if params is None:  # no closed form compiled: the numpy terms (any noise model)
+        c, x, y, prior = candidate_information(
+            flat, e, noise, samples, variance_term, on_top, (B, M, n), prior_info
+        )
+    else:
+        c, x, y = np.empty((B, M, n)), np.empty((B, M, n)), np.empty((B, M, n))
+        flat_view = (t.reshape(B, M * n) for t in (c, x, y))
+        _information(flat, e, on_top, *params, float(samples), bool(variance_term), *flat_view)
+        prior = prior_sums(prior_info, B)
     unary = np.empty((B, M, n))
     pair = np.zeros((B, M, M, n, n))
+    act = np.zeros((B, M, M), dtype=np.bool_)
     if safety:
-        lim = _safety.with_slack(c0)
         has_cov = cov is not None
         cv = np.ascontiguousarray(cov, dtype=np.float64) if has_cov else np.zeros((1, 2, 2))
-        offsets = np.pi - np.mod(np.pi - off, _TWO_PI)  # wrap_pi(0 + off), as the reference
         _orbit_tables(
             p,
             cand,
             nxt,
             e,
-            np.where(offsets <= -np.pi, offsets + _TWO_PI, offsets),
+            wrapped,
             cv,
             has_cov,
-            np.array([lim.u_max, lim.r_low, lim.r_high, lim.c_low, lim.c_high]),
-            _safety.turn_radius(speed, dt, lim.u_max),
+            lims,
+            rho,
             float(_safety.K_SIGMA),
             float(_safety.MARGIN_CAP_M),
             unary,
             pair,
+            act,
         )
     else:
         _plain_tables(
@@ -296,5 +348,6 @@ def build_problem(
             float(c0.c_high),
             unary,
             pair,
+            act,
         )
-    return HeadingProblem(cand, c, x, y, prior, unary, pair, _active(pair), criterion)
+    return HeadingProblem(cand, c, x, y, prior, unary, pair, act, criterion)

@@ -164,13 +164,19 @@ def candidate_information(flat, e, noise, samples, variance_term, on_top, shape,
     if on_top.any():
         c, x, y = (np.where(on_top, 0.0, t) for t in (c, x, y))
     c, x, y = (t.reshape(shape) for t in (c, x, y))
-    prior = np.zeros((shape[0], 3))
+    return c, x, y, prior_sums(prior_info, shape[0])
+
+
+def prior_sums(prior_info, B: int) -> np.ndarray:
+    """``(B, 3)`` = (J0_xx + J0_yy, J0_xx - J0_yy, J0_xy + J0_yx) of ``prior_info``
+    ``(B, 2, 2)`` (zeros without one)."""
+    prior = np.zeros((B, 3))
     if prior_info is not None:
         J0 = np.asarray(prior_info, dtype=np.float64)
         prior[:, 0] = J0[:, 0, 0] + J0[:, 1, 1]
         prior[:, 1] = J0[:, 0, 0] - J0[:, 1, 1]
         prior[:, 2] = J0[:, 0, 1] + J0[:, 1, 0]
-    return c, x, y, prior
+    return prior
 
 
 def build_problem(

@@ -32,13 +32,35 @@ last bit in the numpy path's batched sums (tested to agree on seeded states).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import numpy as np
 
 from .base import HeadingProblem, criterion_of_sums, lex_argmin, lex_better, rank_key
 
+_kern = None  # the compiled modules, imported on first use (numba's import: ~0.3-0.6 s)
+_tables = None
 
+
+def _compiled():
+    global _kern, _tables
+    if _kern is None:
+        from . import _fast_kernel, _tables_kernel
+
+        _kern, _tables = _fast_kernel, _tables_kernel
+    return _kern, _tables
+
+
+@lru_cache(maxsize=256)
 def _spread_starts(count: int, n: int, M: int) -> np.ndarray:
-    """``count`` deterministic, well-spread joint indices (additive recurrence per UAV)."""
+    """``count`` deterministic, well-spread joint indices (additive recurrence per UAV);
+    read-only (cached per ``(count, n, M)``)."""
+    out = _spread(count, n, M)
+    out.flags.writeable = False
+    return out
+
+
+def _spread(count: int, n: int, M: int) -> np.ndarray:
     if count <= 0:
         return np.zeros((0, M), dtype=np.int64)
     # irrational steps (square roots of primes) give a low-discrepancy pattern per UAV
@@ -278,14 +300,21 @@ def _solve_compiled(
     rescue_starts,
     rng,
 ):
-    from . import _fast_kernel as kern
-
+    kern, _ = _compiled()
     B, M, n = problem.shape
-    starts = np.broadcast_to(_spread_starts(spread_starts, n, M), (B, max(spread_starts, 0), M))
+    spread_starts = max(spread_starts, 0)
+    # one set of spread starts for every state (the kernel broadcasts a leading 1)
+    starts = _spread_starts(spread_starts, n, M)[None]
     # rescue starts: further spread points (after the first ones), only where infeasible
     rescue = _spread_starts(spread_starts + rescue_starts, n, M)[spread_starts:]
     if random_starts > 0:
-        starts = np.concatenate([starts, rng.integers(0, n, size=(B, random_starts, M))], axis=1)
+        starts = np.concatenate(
+            [
+                np.broadcast_to(starts, (B, *starts.shape[1:])),
+                rng.integers(0, n, (B, random_starts, M)),
+            ],
+            axis=1,
+        )
     idx, evals = kern.solve(
         *_kernel_tables(problem),
         kern.CRITERIA[problem.criterion],
@@ -301,9 +330,7 @@ def _solve_compiled(
 def build_problem(positions, headings, estimate, **kwargs) -> HeadingProblem:
     """:func:`.base.build_problem` in calm air (``forecast`` None), the tables compiled
     (:mod:`._tables_kernel`; same tables, tested)."""
-    from . import _tables_kernel
-
-    return _tables_kernel.build_problem(positions, headings, estimate, **kwargs)
+    return _compiled()[1].build_problem(positions, headings, estimate, **kwargs)
 
 
 def evaluate(problem: HeadingProblem, index: np.ndarray):
@@ -312,8 +339,7 @@ def evaluate(problem: HeadingProblem, index: np.ndarray):
     The values of :meth:`.base.HeadingProblem.evaluate` and
     :meth:`~.base.HeadingProblem.max_term` (sums in another order: equal to rounding).
     """
-    from . import _fast_kernel as kern
-
+    kern, _ = _compiled()
     return kern.evaluate(
         *_kernel_tables(problem),
         np.ascontiguousarray(index, dtype=np.int64),

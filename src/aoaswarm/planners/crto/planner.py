@@ -18,6 +18,7 @@ Central processing delays the decision by compute time plus comms latency
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Mapping
 
@@ -99,6 +100,14 @@ def _solver_options(solver: str, options: Mapping | None) -> dict:
         else:
             out[key] = _int(key, val)
     return out
+
+
+def _flat(a, batch, tail):
+    """``a`` broadcast to ``(*batch, *tail)`` and flattened to ``(prod(batch), *tail)``."""
+    shape = (*batch, *tail)
+    if a.shape != shape:
+        a = np.broadcast_to(a, shape)
+    return a.reshape(-1, *tail)
 
 
 def optimize_headings(
@@ -224,12 +233,10 @@ def optimize_headings(
     if solver == "exhaustive":
         check_joint(n, M, max_joint)
 
-    B = int(np.prod(batch, dtype=np.int64))
-    p = np.broadcast_to(p, (*batch, M, 2)).reshape(B, M, 2)
-    u = np.broadcast_to(u, (*batch, M)).reshape(B, M)
-    e = np.broadcast_to(e, (*batch, 2)).reshape(B, 2)
+    B = math.prod(batch)
+    p, u, e = _flat(p, batch, (M, 2)), _flat(u, batch, (M,)), _flat(e, batch, (2,))
     if J0 is not None:
-        J0 = np.broadcast_to(J0, (*batch, 2, 2)).reshape(B, 2, 2)
+        J0 = _flat(J0, batch, (2, 2))
 
     per_state = M * M * n * n + 8 * M * n
     if safety and forecast is not None:  # the outbound rollout of every candidate pair
@@ -283,23 +290,26 @@ def optimize_headings(
         else:
             ix, n_eval = solve_fast(prob, rng=rng, **opts)
         if compiled:
-            v, f, _ = evaluate_compiled(prob, ix)
+            v, f, worst = evaluate_compiled(prob, ix)
         else:
             v, f = prob.evaluate(ix)
         if continuation is not None:  # the committed fallbacks, one step on
             if compiled:
-                vc, fc, _ = evaluate_compiled(prob, continuation[sl])
+                vc, fc, wc = evaluate_compiled(prob, continuation[sl])
             else:
                 vc, fc = prob.evaluate(continuation[sl])
             take = lex_better(vc, fc, v, f)
             ix = np.where(take[:, None], continuation[sl], ix)
             v, f = np.where(take, vc, v), np.where(take, fc, f)
-        if safety:
-            worst = evaluate_compiled(prob, ix)[2] if compiled else prob.max_term(ix)
+            if compiled:
+                worst = np.where(take, wc, worst)
+        if safety and not compiled:
+            worst = prob.max_term(ix)
         idx[sl], viol[sl], value[sl] = ix, v, f
         if safety:  # safe = every fallback keeps the limits, within the planning slack
             unsafe[sl] = worst > _safety.SLACK_M
-        heads[sl] = np.take_along_axis(prob.candidates, ix[..., None], axis=-1)[..., 0]
+        rows = np.arange(ix.shape[0])[:, None]
+        heads[sl] = prob.candidates[rows, np.arange(M), ix]
     return HeadingSolution(
         headings=heads.reshape(*batch, M),
         index=idx.reshape(*batch, M),

@@ -47,3 +47,16 @@ def clip_turn(current, desired, *, u_max: float) -> np.ndarray:
     cur = np.asarray(current, dtype=np.float64)
     delta = np.clip(wrap_pi(np.asarray(desired, dtype=np.float64) - cur), -u_max, u_max)
     return wrap_pi(cur + delta)
+
+
+def turn_toward(current, command, *, u_max: float) -> np.ndarray:
+    """Next heading of a UAV flying toward a commanded heading: the command itself when it is
+    within ``u_max`` of ``current``, else ``current`` turned by ``u_max`` toward it.
+
+    The central command link (:class:`aoaswarm.sim.comms.CommandLink`) and the delay-aware
+    planners' prediction of it (:mod:`aoaswarm.planners.pending`) share this one rule.
+    """
+    cur = np.asarray(current, dtype=np.float64)
+    cmd = np.asarray(command, dtype=np.float64)
+    dev = np.abs(wrap_pi(cmd - cur))
+    return np.where(dev <= u_max, cmd, clip_turn(cur, cmd, u_max=u_max))

@@ -28,7 +28,7 @@ import numpy as np
 from scipy.special import ndtri
 
 from ..core.angles import wrap_pi
-from ..dynamics.kinematics import clip_turn
+from ..dynamics.kinematics import turn_toward
 
 
 @dataclass(frozen=True)
@@ -157,21 +157,37 @@ class CommandLink:
 
     ``d = ceil(delay / T)``; until a command arrives each UAV turns toward its last one by
     at most ``u_max`` per step (initially: straight on); a lost command keeps the previous.
+    Commands due at one step are applied in the order they were decided (the last wins).
+
+    With ``d > 0`` a request is not clipped when it is decided: it is a heading relative to
+    the state the UAV will be in when it arrives (a delay-aware planner predicts that state,
+    :mod:`aoaswarm.planners.pending`), so the turn limit is applied, and a request beyond it
+    recorded, against the heading at application time: :attr:`excess` ``(B, M)`` [rad] is
+    how far the commands applied at the last :meth:`step` were beyond ``u_max`` of the
+    heading then (0 where none arrived).
     """
 
     def __init__(self, head0, dt: float, u_max: float):
         self.command = head0.copy()
         self.pending: list[tuple[int, int, np.ndarray, np.ndarray]] = []
         self.dt, self.u_max = dt, u_max
+        self.excess = np.zeros_like(self.command)
+
+    def delay_steps(self, delay: float) -> int:
+        """``d = ceil(delay / T)`` (0 for no delay)."""
+        return math.ceil(delay / self.dt - 1e-9) if delay > 0 else 0
 
     def step(self, t: int, delay: float, u_req, delivered, head) -> np.ndarray:
         """Queue decision ``t``; apply what is due; next headings toward the command."""
-        d = math.ceil(delay / self.dt - 1e-9) if delay > 0 else 0
+        d = self.delay_steps(delay)
         self.pending.append((t + d, t, u_req, delivered))
         due = sorted((p for p in self.pending if p[0] <= t), key=lambda p: p[1])
         self.pending = [p for p in self.pending if p[0] > t]
+        arrived = np.zeros(self.command.shape, dtype=bool)
         for _, _, u_cmd, ok in due:  # a lost command leaves the previous one
             self.command = np.where(ok, u_cmd, self.command)
-        dev = np.abs(wrap_pi(self.command - head))
-        turned = clip_turn(head, self.command, u_max=self.u_max)
-        return np.where(dev <= self.u_max, self.command, turned)
+            arrived |= np.asarray(ok, dtype=bool)
+        excess = np.maximum(np.abs(wrap_pi(self.command - head)) - self.u_max, 0.0)
+        excess[excess < 1e-12] = 0.0
+        self.excess = np.where(arrived, excess, 0.0)
+        return turn_toward(head, self.command, u_max=self.u_max)

@@ -22,7 +22,10 @@ the view at ``t`` is applied at ``t + d``, ``d = ceil(decision_delay(context) / 
 a planner with ``measured_delay = True`` also gets the measured wall time of that decision,
 per swarm, added).
 Until then each UAV keeps flying toward its last received command, turning at most
-``u_max`` per step (before the first command: straight on). A command lost by the comms
+``u_max`` per step (before the first command: straight on). A delayed command is clipped to
+the turn limit, and a turn violation recorded, at the step it is applied, against the
+heading then (it was planned for that state, :mod:`aoaswarm.planners.pending`): ``turn[:,
+t]`` is then the excess of the commands applied at ``t``. A command lost by the comms
 model leaves the UAV on its previous command. The transport time of commands is part of
 ``decision_delay``; the scenario's comms latency delays the *information* (views, bearings).
 
@@ -479,7 +482,13 @@ class _Loop:
                     if getattr(pl, "measured_delay", False):
                         delay += wall[t] / B
                     ok_cmd = np.ones((B, M), bool) if sh.command is None else sh.command
-                    u_next = commands.step(t, delay, u_req, ok_cmd, head)
+                    if commands.delay_steps(delay) > 0:
+                        # a delayed request is relative to the heading it arrives at: the
+                        # link clips and records it then (sim.comms.CommandLink), not here
+                        u_next = commands.step(t, delay, u_plan, ok_cmd, head)
+                        v_turn[:, t] = commands.excess
+                    else:
+                        u_next = commands.step(t, delay, u_req, ok_cmd, head)
                     est_used = np.broadcast_to(x_lead[:, None, :2], (B, M, 2))
                 else:
                     u_next = u_req

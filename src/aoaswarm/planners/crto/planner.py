@@ -18,6 +18,7 @@ Central processing delays the decision by compute time plus comms latency
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Mapping
@@ -27,6 +28,7 @@ import numpy as np
 from ...core import fisher
 from ...core._validate import as_float_array, positive_int, positive_scalar
 from ...errors import InputError
+from .. import pending as _pending
 from .. import safety as _safety
 from ..base import Planner, PlanningContext, SwarmView, parse_flag
 from .base import OBJECTIVES, SOLVERS, HeadingSolution, build_problem, lex_better
@@ -64,6 +66,7 @@ _PLANNER_OPTIONS = (
     "variance_term",
     "safety",
     "regroup",
+    "delay_aware",
 )
 
 
@@ -351,6 +354,13 @@ class CRTOPlanner(Planner):
         After a UAV is lost, hold the remaining swarm to phase keeping on the standoff
         orbit (:mod:`aoaswarm.planners.regroup`; default True). ``False`` flies the
         remaining swarm one step at a time (the negative control). No effect without a loss.
+    delay_aware : bool
+        With a decision delay of ``d > 0`` steps, plan from the state the decision will act
+        on: the view rolled through this planner's own pending decisions with the command
+        link's rule (:mod:`aoaswarm.planners.pending`: the prediction, the gust margin over
+        the delay, recursive feasibility with delay, the limits), the pending steps checked
+        as committed (default True). ``False`` plans from the view's state as if the
+        decision applied at once (the negative control; the paper's delayed CRTO).
     **solver_options
         Passed to the solver (see :func:`optimize_headings`).
 
@@ -374,6 +384,7 @@ class CRTOPlanner(Planner):
         variance_term=True,
         safety=True,
         regroup=True,
+        delay_aware=True,
         **solver_options,
     ):
         self.objective = _choice("objective", objective, OBJECTIVES)
@@ -391,6 +402,8 @@ class CRTOPlanner(Planner):
         self.variance_term = parse_flag("variance_term", variance_term)
         self.safety = parse_flag("safety", safety)
         self.regroup = parse_flag("regroup", regroup)
+        self.delay_aware = parse_flag("delay_aware", delay_aware)
+        self._pending = _pending.PendingCommands()
         self._wind = _safety.WindPredictor()
         self._dir: np.ndarray | None = None  # (B, M) orbit direction of the committed fallbacks
         #: (B,) bool of the last decision: no joint choice had a safe fallback
@@ -427,6 +440,9 @@ class CRTOPlanner(Planner):
         self._wall_s, self._states, self._calls = 0.0, 0, 0
         self._wind.reset(context, batch, n_uavs)
         self._dir = None
+        self._pending.reset(batch, n_uavs)
+        if self.delay_aware:
+            _pending.check_known_delay(self)
         self.last_unsafe = None
         if self.solver == "exhaustive":
             n = self.n_headings or context.n_headings
@@ -466,7 +482,7 @@ class CRTOPlanner(Planner):
             continuation=continuation,
         )
 
-    def continuation(self, positions, headings, estimate, context, *, calm: bool):
+    def continuation(self, positions, headings, estimate, context, *, calm: bool, rows=None):
         r"""Candidate index ``(B, M)`` of each UAV's committed fallback one step on, or None.
 
         Calm air: the orbit of direction :math:`s_i` committed at the previous decision
@@ -474,14 +490,16 @@ class CRTOPlanner(Planner):
         0), whose orbit is the same circle (:mod:`aoaswarm.planners.safety`). Wind: the
         outbound fallback's next turn from the current state, toward the outward radial
         from the estimate, rounded to the grid (the first step of the candidate's own
-        outbound rollout, so the same path).
+        outbound rollout, so the same path). ``rows``: the batch rows of a per-run call
+        (:meth:`PendingCommands.rows <aoaswarm.planners.pending.PendingCommands.rows>`).
         """
         n = self.n_headings or context.n_headings
         u = np.asarray(headings, dtype=np.float64)
         if calm:
-            if self._dir is None or self._dir.shape != u.shape:
+            s = self._dir if self._dir is None or rows is None else self._dir[rows]
+            if s is None or s.shape != u.shape or np.isnan(s).any():
                 return None
-            return np.where(self._dir > 0, n - 1, 0).astype(np.int64)
+            return np.where(s > 0, n - 1, 0).astype(np.int64)
         if n < 2:
             return None
         um, grid = context.constraints.u_max, 2.0 * context.constraints.u_max / (n - 1)
@@ -489,20 +507,28 @@ class CRTOPlanner(Planner):
         turn = _safety.outbound_turn(positions, u, e, um, grid)
         return np.clip(np.round((turn + um) / grid), 0, n - 1).astype(np.int64)
 
-    def _commit(self, positions, headings, index, estimate, context) -> None:
+    def _commit(self, positions, headings, index, estimate, context, rows=None) -> None:
         """Remember the orbit direction of each chosen candidate's fallback (calm air)."""
         n = self.n_headings or context.n_headings
         um = context.constraints.u_max
         off = np.linspace(-um, um, n)[np.asarray(index)] if n > 1 else np.zeros(np.shape(index))
         p = np.asarray(positions, dtype=np.float64)
         e = np.broadcast_to(np.asarray(estimate, dtype=np.float64)[..., None, :2], p.shape)
-        self._dir = _safety.fallback_directions(
-            p, np.asarray(headings)[..., None], off[..., None], e, um
-        )[..., 0]
+        s = _safety.fallback_directions(p, np.asarray(headings)[..., None], off[..., None], e, um)
+        full = (self._pending.batch, s.shape[1])
+        if rows is None or s.shape[0] == full[0] or full[0] == 0:
+            self._dir = s[..., 0]
+            return
+        if self._dir is None or self._dir.shape != full:  # per-run calls: one row at a time
+            self._dir = np.full(full, np.nan)
+        self._dir[rows] = s[..., 0]
 
     def plan(self, view: SwarmView, context: PlanningContext, rng: np.random.Generator):
         """Next headings ``(B, M)`` for every run (see :func:`optimize_headings`)."""
         t0 = time.perf_counter()
+        self._n_uavs = view.n_uavs  # (a measured delay is timed for this swarm size)
+        rows = self._pending.rows(view.batch, view.step, view.n_uavs)
+        d = self._delay_steps(context)
         info = view.info
         if self.objective == "accumulated" and info is not None:
             # a singular estimator covariance gives infinite information: no prior to use
@@ -510,13 +536,36 @@ class CRTOPlanner(Planner):
             bad = ~np.all(np.isfinite(info), axis=(-2, -1))
             if bad.any():
                 info = np.where(bad[..., None, None], 0.0, info)
-        cov = forecast = cont = None
+        cov = forecast = cont = path = None
+        if self.safety or d:
+            forecast = self._wind(view.positions, view.headings, view.step, context)
+        if d:  # plan from the state at t + d, through the pending decisions (planners.pending)
+            path, heads = self._pending.predict(
+                rows,
+                view.positions,
+                view.headings,
+                view.step,
+                d,
+                speed=context.speed,
+                dt=context.dt,
+                u_max=context.constraints.u_max,
+                drift=None if forecast is None else forecast.drift,
+                moving=view.active,
+            )
+            view = dataclasses.replace(view, positions=path[..., -1, :], headings=heads[..., -1])
+            forecast = _pending.delayed_forecast(forecast, d)
         if self.safety:
             cov = _safety.covariance_from_info(view.info)
-            forecast = self._wind(view.positions, view.headings, view.step, context)
             cont = self.continuation(
-                view.positions, view.headings, view.estimate, context, calm=forecast is None
+                view.positions,
+                view.headings,
+                view.estimate,
+                context,
+                calm=forecast is None,
+                rows=rows,
             )
+        else:
+            forecast = None
         if view.active is not None and not np.all(view.active):  # fly the remaining swarm
             from .active import plan_active, regroup_solution, sub_forecast
 
@@ -557,7 +606,15 @@ class CRTOPlanner(Planner):
             feasible = sol.feasible.reshape(-1)
             if self.safety and forecast is None:
                 est = np.asarray(view.estimate)[..., :2]
-                self._commit(view.positions, u, sol.index, est, context)
+                self._commit(view.positions, u, sol.index, est, context, rows)
+        if d:
+            self._pending.push(rows, view.step, d, u)
+            if self.safety:  # the pending steps are committed: report them if unsafe
+                g = None if forecast is None else forecast.margin(np.arange(1, d + 1) - d)
+                worst = _pending.committed_violation(
+                    path, view.estimate, context.constraints, cov=cov, margins=g, active=view.active
+                )
+                feasible = feasible & (worst <= 0.0)
         self.last_unsafe = ~feasible if self.safety else None
         self._wall_s += time.perf_counter() - t0
         self._states += states
@@ -568,6 +625,12 @@ class CRTOPlanner(Planner):
     def decision_delay(self, context: PlanningContext) -> float:
         """Compute time + comms latency [s] of one decision."""
         return self.compute_time_s(context) + self.comms_latency_s
+
+    def _delay_steps(self, context: PlanningContext) -> int:
+        """Steps ``d`` a decision waits before it is applied (0 without ``delay_aware``)."""
+        if not self.delay_aware:
+            return 0
+        return _pending.delay_steps(self.decision_delay(context), context.dt)
 
     # -- timing ------------------------------------------------------------------------
 

@@ -4,6 +4,25 @@ Unit tests: the planner's prediction of the state a delayed decision acts on is 
 engine's state (calm air: exact), the command link clips and records a delayed command at
 application time, the gust margin over the delay holds its quantile, the committed-step
 check matches a brute-force sampling of the segments.
+
+Closed loop (slow), CRTO fast, measured with :func:`aoaswarm.sim.evaluate_safety` (true
+paths, steps and segments, DESIGN section 12):
+
+- calm air, M = 2 and 3 (presets), ``compute_delay_s`` = 1, 2, 5 with the presets' estimator
+  and 2 s also with the paper's localization (ML on mean bearings): **zero** violating runs at
+  the issue's 200 runs x 200 steps (before the fix: 200/200 runs at every delay, BENCHMARKS
+  per-M closed loop); no command clipped on arrival;
+- negative controls: the same cases with ``delay_aware=False``, 8 runs each: most runs violate;
+- paper-3uav-wind, 2 s (``WIND_RUNS`` x 200 steps, seed 1599): at most 0.1 % of run-steps
+  below R_l or c_l and no pair below c_l / 2; measured 100 runs: 0.055 % (11 run-steps
+  below R_l in 3 runs, worst range 982 m, closest pair 213 m; the undelayed CRTO at 200 runs:
+  0.035 %, 938 m); the file at 200 runs passed (132 s wall at load ~11); with
+  ``delay_aware=False``: 22.1 % of run-steps, 100/100 runs, a pair at 7 m, a range of 259 m;
+- ``compute_delay_s="measured"`` (d = 1 here), 20 runs: 0 violating runs.
+
+Cost at load ~11 beside a benchmark (2-core VM, 2026-12-17 20:55 UTC): the calm cases
+13-33 s wall each at 200 runs, the negative controls 2-6 s, the wind case 132 s at 200 runs
+(hence 100 here).
 """
 
 from __future__ import annotations
@@ -190,3 +209,61 @@ def test_a_delay_known_only_after_the_decision_is_refused():
     with pytest.raises(InputError, match="delay_aware"):
         run_simulation(sc, planner=Timed(compute_delay_s=1.0))
     run_simulation(sc, planner=Timed(compute_delay_s=1.0, delay_aware=False))
+
+
+# -- closed loop ------------------------------------------------------------------------
+#: the paper's localization (ML on the mean bearings; experiments.figures_base)
+PAPER = {"estimator.kind": "ml", "estimator.scatter": False}
+STEPS = 200  # the swarm reaches R_l at step ~90-110 from the presets' start
+CALM_RUNS = 200
+NEG_RUNS = 8
+WIND_RUNS = 100  # (200 runs: 132 s wall at load ~11, module docstring)
+
+CALM = [(m, delay, "preset") for m in (2, 3) for delay in (1.0, 2.0, 5.0)]
+CALM += [(m, 2.0, "paper") for m in (2, 3)]
+
+
+def _scenario(m, *, runs, seed, localization="preset", wind=False):
+    name = "paper-3uav-wind" if wind else ("paper-2uav" if m == 2 else "paper-3uav")
+    upd = {"runs": runs, "steps": STEPS, "seed": seed}
+    return preset(name).with_updates({**upd, **(PAPER if localization == "paper" else {})})
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("m", "delay", "localization"), CALM, ids=lambda v: str(v))
+def test_delayed_crto_keeps_the_constraints_in_calm_air(m, delay, localization):
+    sc = _scenario(m, runs=CALM_RUNS, seed=1500 + m, localization=localization)
+    res = run_simulation(sc, planner=CRTOPlanner(solver="fast", compute_delay_s=delay))
+    sf = res.safety
+    assert sf.violating_runs == 0, sf.line()
+    assert sf.min_pair_distance_m.min() >= sc.constraints.c_low - 1.0
+    assert sf.min_range_m.min() >= sc.constraints.r_low - 1.0
+    assert not np.any(res.violations.turn)  # flown as planned
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(("m", "delay", "localization"), CALM, ids=lambda v: str(v))
+def test_negative_control_without_the_delay_model_violates(m, delay, localization):
+    sc = _scenario(m, runs=NEG_RUNS, seed=1500 + m, localization=localization)
+    res = run_simulation(
+        sc, planner=CRTOPlanner(solver="fast", compute_delay_s=delay, delay_aware=False)
+    )
+    sf = res.safety
+    assert sf.violating_runs >= NEG_RUNS // 2, sf.line()
+
+
+@pytest.mark.slow
+def test_delayed_crto_in_wind_keeps_the_constraints_almost_always():
+    sc = _scenario(3, runs=WIND_RUNS, seed=1599, wind=True)
+    res = run_simulation(sc, planner=CRTOPlanner(solver="fast", compute_delay_s=2.0))
+    sf = res.safety
+    low = sf.step_flags("collision") | sf.step_flags("range_low")
+    assert low.mean() <= 1e-3, sf.line()
+    assert sf.min_pair_distance_m.min() >= sc.constraints.c_low / 2, sf.line()
+
+
+@pytest.mark.slow
+def test_measured_delay_is_flown_safely():
+    sc = _scenario(3, runs=20, seed=1600)
+    res = run_simulation(sc, planner=CRTOPlanner(solver="fast", compute_delay_s="measured"))
+    assert res.safety.violating_runs == 0, res.safety.line()

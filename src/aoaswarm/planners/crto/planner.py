@@ -27,6 +27,7 @@ import numpy as np
 
 from ...core import fisher
 from ...core._validate import as_float_array, positive_int, positive_scalar
+from ...core.angles import wrap_pi
 from ...errors import InputError
 from .. import pending as _pending
 from .. import safety as _safety
@@ -507,6 +508,16 @@ class CRTOPlanner(Planner):
         turn = _safety.outbound_turn(positions, u, e, um, grid)
         return np.clip(np.round((turn + um) / grid), 0, n - 1).astype(np.int64)
 
+    def _grid_index(self, headings, chosen, context) -> np.ndarray:
+        """Candidate index ``(B, M)`` of each chosen heading (a lost UAV's, unchanged: the
+        middle one) on the grid ``headings + linspace(-u_max, u_max, n)``."""
+        n = self.n_headings or context.n_headings
+        if n < 2:
+            return np.zeros(np.shape(chosen), dtype=np.int64)
+        um = context.constraints.u_max
+        off = wrap_pi(np.asarray(chosen, dtype=np.float64) - np.asarray(headings))
+        return np.clip(np.round((off + um) * (n - 1) / (2.0 * um)), 0, n - 1).astype(np.int64)
+
     def _commit(self, positions, headings, index, estimate, context, rows=None) -> None:
         """Remember the orbit direction of each chosen candidate's fallback (calm air)."""
         n = self.n_headings or context.n_headings
@@ -589,7 +600,16 @@ class CRTOPlanner(Planner):
                 return sol
 
             u, states, feasible = plan_active(view, view.active, solve)
-            self._dir = None  # (the committed directions are not tracked across lost UAVs)
+            if self.safety and forecast is None:  # commit the chosen fallbacks (lost: unused)
+                est = np.asarray(view.estimate)[..., :2]
+                self._commit(
+                    view.positions,
+                    u,
+                    self._grid_index(view.headings, u, context),
+                    est,
+                    context,
+                    rows,
+                )
         else:
             sol = self.solve(
                 view.positions,

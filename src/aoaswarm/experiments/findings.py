@@ -141,9 +141,10 @@ def findings(manifest: dict) -> list[Finding]:
             "better only because of CRTO's central decision delay, and then only in the "
             "transient.",
             [
-                "DCAG / CRTO RMSE 0.98 / 1.01 (M = 2, steps 100 / 200) and 1.04 / 0.98 "
-                "(M = 3); against a 5 s delayed CRTO 0.58 at step 100 but 1.20 at step 200 "
-                "(200 runs; BENCHMARKS.md, dcag closed loop)",
+                "DCAG / CRTO RMSE 1.06 / 1.00 (M = 2, steps 100 / 200) and 1.09 / 0.98 "
+                "(M = 3); against a 5 s delayed (delay-aware, safe) CRTO 0.85 / 0.97 (M = 2) "
+                "and 0.89 / 0.97 (M = 3), about 1 against 1-2 s (200 runs; BENCHMARKS.md, "
+                "delayed CRTO, delay-aware)",
             ],
             [
                 "tests/learning/test_learning_closed_loop.py::"

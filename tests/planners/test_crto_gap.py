@@ -29,7 +29,9 @@ CTX = bench_context(31)
 FIELDS = ("candidates", "c", "x", "y", "prior", "unary", "pair")
 
 
-def problem(pos, head, est, *, safety, cov=None, criterion="trace", builder=build_problem):
+def problem(
+    pos, head, est, *, safety, cov=None, criterion="trace", builder=build_problem, forecast=None
+):
     return builder(
         pos,
         head,
@@ -43,6 +45,7 @@ def problem(pos, head, est, *, safety, cov=None, criterion="trace", builder=buil
         criterion=criterion,
         safety=safety,
         cov=cov,
+        forecast=forecast,
     )
 
 
@@ -105,6 +108,51 @@ def test_compiled_information_terms_equal_the_numpy_ones(noise, variance_term):
     assert ref.c[0, 0, 15] == 0.0
     for f in ("c", "x", "y", "prior"):
         np.testing.assert_array_equal(getattr(new, f), getattr(ref, f), err_msg=f)
+
+
+@pytest.mark.parametrize("M", [1, 2, 5, 8])
+def test_compiled_wind_tables_equal_the_numpy_reference(M):
+    # outbound (wind) fallbacks: paths, range table, pair tables and pair_active against
+    # base.build_problem -> safety.fallback_tables (numpy); clustered, far, near-estimate
+    # states, with and without a covariance (one NaN: the margin cap), known mean wind
+    from aoaswarm.dynamics.wind import DrydenWind
+
+    rng = np.random.default_rng([5, M])
+    B = 16
+    pos, head, est = bench_states(rng, B, M)
+    pos[:8] = pos[:8, :1] + rng.normal(0.0, 300.0, (8, M, 2))  # pairs bind
+    pos[8:11] = est[8:11, None] + rng.normal(0.0, 900.0, (3, M, 2))  # R_l binds
+    wind = S.known_forecast(DrydenWind(), CTX.dt, (B, M))
+    for cov in (None, np.eye(2) * rng.uniform(10.0, 1e6, (B, 1, 1))):
+        if cov is not None:
+            cov[0] = np.nan
+        kw = dict(safety=True, cov=cov)
+        ref = problem(pos, head, est, forecast=wind, **kw)
+        new = problem(pos, head, est, forecast=wind, builder=F.build_problem, **kw)
+        for f in FIELDS:
+            np.testing.assert_allclose(
+                getattr(new, f), getattr(ref, f), rtol=1e-12, atol=1e-9, err_msg=f
+            )
+        assert np.array_equal(new.pair_active, ref.pair_active)
+        assert (ref.unary > 0).any() and (ref.pair_active.any() or M == 1)
+
+
+def test_planner_wind_path_equals_the_numpy_path():
+    from aoaswarm.dynamics.wind import DrydenWind
+
+    rng = np.random.default_rng(9)
+    B, M = 20, 5
+    pos, head, est = bench_states(rng, B, M)
+    pos[:10] = pos[:10, :1] + rng.normal(0.0, 300.0, (10, M, 2))
+    wind = S.known_forecast(DrydenWind(), CTX.dt, (B, M))
+    a = optimize_headings(pos, head, est, CTX, safety=True, forecast=wind)
+    b = optimize_headings(
+        pos, head, est, CTX, safety=True, forecast=wind, options={"kernel": "numpy"}
+    )
+    prob = problem(pos, head, est, safety=True, forecast=wind)
+    assert no_worse(prob, a.index, b.index, rtol=1e-12).all()
+    np.testing.assert_allclose(a.violation, prob.evaluate(a.index)[0], rtol=1e-12)
+    np.testing.assert_array_equal(a.feasible, prob.max_term(a.index) <= S.SLACK_M)
 
 
 def test_compiled_orbit_tables_equal_safety_fallback_tables():

@@ -34,6 +34,7 @@ def test_bench_structure(small_bench):
         assert r["decision_time_s"] > 0.0 and np.isfinite(r["decision_time_s"])
         assert 0.0 < r["decision_cpu_s"] < 10.0
         assert 0.0 <= r["gap"] <= r["gap_max"]
+        assert (r["worse_violation"] > 0) == np.isinf(r["gap_max"])
         assert r["reference"] == ("exhaustive" if r["uavs"] == 2 else "branch_and_bound")
         assert r["safety"] is False
     ex = next(r for r in rows if r["solver"] == "exhaustive")
@@ -51,6 +52,22 @@ def test_cli_bench_rows_time_both_fast_paths_on_both_problems():
         assert r["gap"] == 0.0 or r["solver"] == "evolutionary"
         if r["solver"] == "fast_numpy":
             assert r["speedup"] > 0.0 and np.isfinite(r["speedup"])
+
+
+def test_cli_bench_json_writes_an_infinite_gap_as_the_string_inf():
+    import json
+
+    from aoaswarm._jsonutil import jsonable
+    from aoaswarm.planners.crto.bench import json_rows
+
+    rows = [
+        {"solver": "a", "gap": np.inf, "gap_max": np.inf, "worse_violation": 2},
+        {"solver": "b", "gap": 1e-4, "gap_max": np.inf, "worse_violation": 1},
+        {"solver": "c", "gap": 1e-4, "gap_max": 2e-4, "worse_violation": 0},
+    ]
+    out = json.loads(json.dumps(jsonable(json_rows(rows))))
+    assert [(r["gap"], r["gap_max"]) for r in out] == [("inf", "inf"), (1e-4, "inf"), (1e-4, 2e-4)]
+    assert rows[0]["gap"] == np.inf  # the benchmark's own rows keep the float
 
 
 def test_bench_rejects_unknown_solver():

@@ -40,20 +40,14 @@ import numba
 import numpy as np
 
 from ...core._fisher_batch import _noise_params
+from .. import _safety_kernel as _wind
 from .. import safety as _safety
+from .._safety_kernel import wrap_pi
+from ..safety_margin import _range_margins
 from .base import HeadingProblem, candidate_information, prior_sums
 
 _JIT = {"cache": True, "error_model": "numpy", "nogil": True}
 _TWO_PI = 2.0 * np.pi
-
-
-@numba.njit(**_JIT)
-def _wrap_pi(a):
-    """:func:`aoaswarm.core.angles.wrap_pi` of one angle (numpy's floor-mod semantics)."""
-    w = np.pi - np.mod(np.pi - a, _TWO_PI)
-    if w <= -np.pi:
-        w += _TWO_PI
-    return w
 
 
 @numba.njit(**_JIT)
@@ -65,7 +59,7 @@ def _geometry(p, u, e, off, step, cand, nxt, on_top):
     for b in range(B):
         for i in range(M):
             for j in range(n):
-                h = _wrap_pi(u[b, i] + off[j])
+                h = wrap_pi(u[b, i] + off[j])
                 cand[b, i, j] = h
                 qx = p[b, i, 0] + step * np.cos(h)
                 qy = p[b, i, 1] + step * np.sin(h)
@@ -289,8 +283,10 @@ def build_problem(
     variance_term: bool = True,
     safety: bool = False,
     cov=None,
+    forecast=None,
 ) -> HeadingProblem:
-    """:func:`.base.build_problem` for ``forecast=None`` (same arguments), compiled."""
+    """:func:`.base.build_problem` (same arguments), compiled; with ``safety`` and a wind
+    ``forecast`` the outbound tables of :func:`_wind_tables`."""
     p = np.ascontiguousarray(positions, dtype=np.float64)
     e = np.ascontiguousarray(estimate, dtype=np.float64)
     u = np.ascontiguousarray(headings, dtype=np.float64)
@@ -317,7 +313,10 @@ def build_problem(
     unary = np.empty((B, M, n))
     pair = np.zeros((B, M, M, n, n))
     act = np.zeros((B, M, M), dtype=np.bool_)
-    if safety:
+    if safety and forecast is not None:
+        step = float(speed * dt)
+        _wind_tables(p, cand, e, step, wrapped, lims, rho, cov, forecast, unary, pair, act)
+    elif safety:
         has_cov = cov is not None
         cv = np.ascontiguousarray(cov, dtype=np.float64) if has_cov else np.zeros((1, 2, 2))
         _orbit_tables(
@@ -351,3 +350,33 @@ def build_problem(
             act,
         )
     return HeadingProblem(cand, c, x, y, prior, unary, pair, act, criterion)
+
+
+def _wind_tables(p, cand, e, step, offsets, lims, rho, cov, forecast, unary, pair, act):
+    """``safety.fallback_tables`` with a ``forecast`` (the outbound fallback), compiled:
+    paths and range table in :mod:`aoaswarm.planners._safety_kernel`; the margins and the
+    pre-selection of the pairs by the discs holding their paths are the reference's numpy
+    code (:func:`~aoaswarm.planners.safety_margin._range_margins`,
+    :meth:`~aoaswarm.planners.safety.Fallbacks.discs`). Fills ``unary``, ``pair``, ``act``."""
+    B, M, n = cand.shape
+    u_max, r_low, r_high, c_low, c_high = (float(v) for v in lims)
+    H = _safety.outbound_steps(u_max)
+    grid = float(np.min(np.diff(offsets))) if n > 1 else 0.0
+    drift = np.ascontiguousarray(forecast.drift, dtype=np.float64)
+    path = np.empty((B, M, n, H + 2, 2))
+    u_last = np.empty((B, M, n))
+    _wind.outbound_paths(p, cand, e, step, u_max, grid, drift, path, u_last)
+    gm = np.ascontiguousarray(forecast.margin(np.arange(1, H + 2, dtype=np.float64)))
+    est = e[:, None, :]
+    los = path[..., 1, :] - est[..., None, :]
+    margins = _range_margins(cov, los, None, _safety._norm(p - est)[..., None])
+    ml, mh = (np.ascontiguousarray(np.broadcast_to(m, (B, M, n)), float) for m in margins)
+    vel = np.empty((B, M, n, 2))
+    _wind.outbound_unary(path, u_last, e, step, drift, gm, ml, mh, r_low, r_high, unary, vel)
+    fb = _safety.Fallbacks("outbound", unary, rho, path=path, velocity=vel, margin=gm)
+    I, K = np.triu_indices(M, k=1)
+    centre, rad = fb.discs()
+    d = _safety._norm(centre[:, I] - centre[:, K])
+    r = rad[:, I] + rad[:, K] + np.sqrt(gm[:, I].max(axis=-1) ** 2 + gm[:, K].max(axis=-1) ** 2)
+    need = ((d - r) < c_low) | ((d + r) > c_high)  # as safety.fallback_tables
+    _wind.outbound_pairs_into(path, vel, gm, I, K, need, c_low, c_high, pair, act)

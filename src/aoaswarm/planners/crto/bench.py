@@ -12,7 +12,10 @@ central node would, by each solver. Reported per (M, solver):
   :math:`f^\star`, the exhaustive optimum where :math:`n^M` is within ``max_joint``, else the
   exact branch and bound of :mod:`.bnb` (``reference`` says which); ``inf`` where the
   solver's violation exceeds the reference's (violations within a relative 1e-9 tie);
-  ``gap_max`` is the worst state. The exhaustive solver's own gap is 0.
+  ``gap_max`` is the worst state; ``worse_violation`` counts the states where the solver
+  violates more than the reference (the cause of an infinite gap). The exhaustive solver's
+  own gap is 0. ``aoaswarm bench crto --json`` writes an infinite gap as the string
+  ``"inf"`` (JSON has no infinity; the CLI's other non-finite numbers become ``null``).
 
 Solver ``"fast"`` is the planner's default (compiled tables and search); ``"fast_numpy"`` the
 same algorithm on the numpy path (``options={"kernel": "numpy"}``, the solver before the
@@ -147,7 +150,8 @@ def bench_crto(
     -------
     dict
         ``{"crto": [{"uavs", "solver", "safety", "decision_time_s", "decision_cpu_s", "gap",
-        "gap_max", "reference", "states", "n_headings"[, "speedup"]}, ...]}``.
+        "gap_max", "worse_violation", "reference", "states", "n_headings"[, "speedup"]},
+        ...]}``.
     """
     sizes = parse_uavs(uavs)
     solvers = list(solvers)
@@ -221,6 +225,7 @@ def _bench_size(M, safe, solvers, n, S, exhaustive_states, repeats, max_joint, s
                 "decision_cpu_s": float(np.median(cpu[s])),
                 "gap": float(np.mean(gaps)),
                 "gap_max": float(np.max(gaps)),
+                "worse_violation": int(np.sum(np.isinf(gaps))),
                 "reference": "exhaustive" if exact else "branch_and_bound",
                 "states": len(wall[s]),
                 "n_headings": n,
@@ -262,11 +267,24 @@ def crto_benchmark(*, uavs="2..8", quick: bool = False, **kwargs) -> list[dict]:
     """Registry entry (``aoaswarm bench crto``): the rows of :func:`bench_crto`, every solver
     of :data:`BENCH_SOLVERS`, safety off and on.
 
-    ``quick``: M = 2..4, 11 headings, two states, one repetition (a smoke test).
+    ``quick``: M = 2..4, 11 headings, two states, one repetition (a smoke test). An
+    infinite ``gap`` / ``gap_max`` is the string ``"inf"`` (:func:`json_rows`).
     """
     if quick:
         opts = {"n_headings": 11, "states": 2, "exhaustive_states": 2, "repeats": 1}
         kwargs = {**opts, **kwargs}
         uavs = "2..4" if uavs == "2..8" else uavs
     kwargs = {"solvers": BENCH_SOLVERS, "safety": (False, True), **kwargs}
-    return bench_crto(uavs=parse_uavs(uavs), **kwargs)["crto"]
+    return json_rows(bench_crto(uavs=parse_uavs(uavs), **kwargs)["crto"])
+
+
+def json_rows(rows: list[dict]) -> list[dict]:
+    """The rows with an infinite ``gap`` / ``gap_max`` written as the string ``"inf"``."""
+    out = []
+    for r in rows:
+        r = dict(r)
+        for key in ("gap", "gap_max"):
+            if np.isinf(r[key]):
+                r[key] = "inf"
+        out.append(r)
+    return out

@@ -328,8 +328,8 @@ def _solve_compiled(
 
 
 def build_problem(positions, headings, estimate, **kwargs) -> HeadingProblem:
-    """:func:`.base.build_problem` in calm air (``forecast`` None), the tables compiled
-    (:mod:`._tables_kernel`; same tables, tested)."""
+    """:func:`.base.build_problem`, the tables compiled (:mod:`._tables_kernel`; calm air
+    and wind, same tables, tested)."""
     return _compiled()[1].build_problem(positions, headings, estimate, **kwargs)
 
 

@@ -277,8 +277,9 @@ def optimize_headings(
             safety=bool(safety),
             cov=None if cov is None else cov[sl],
         )
-        if compiled and forecast is None:  # the same tables, built by numba (fast.py)
-            prob = build_problem_compiled(p[sl], u[sl], e[sl], **table_args)
+        if compiled:  # the same tables, built by numba (fast.py)
+            wind = None if forecast is None else forecast.rows(sl)
+            prob = build_problem_compiled(p[sl], u[sl], e[sl], **table_args, forecast=wind)
         else:
             prob = build_problem(
                 p[sl],

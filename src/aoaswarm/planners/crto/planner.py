@@ -1,22 +1,11 @@
 r"""CRTO: centralized real-time heading optimization (paper section IV, DESIGN section 6).
 
-At step ``k`` the central node chooses every UAV's next heading from its candidate set
-:math:`u_i(k) + \mathrm{linspace}(-u_{max}, u_{max}, n)` (turn limit, eq. 39) to minimise
-
-.. math::
-    f\big(J(k+1)\big) \;\text{(instantaneous, eq. 37)} \quad\text{or}\quad
-    f\big(J_{acc}(k) + J(k+1)\big) \;\text{(accumulated)},
-
-where :math:`J(k+1)` is the Fisher information of the next positions
-:math:`p_i(k+1) = p_i(k) + v_0 T [\cos u_i, \sin u_i]` (eq. 38) around the current estimate
-:math:`\hat x_t(k)` and ``f`` the trace (A), determinant (D) or largest eigenvalue (E) of the
-CRLB, subject to the range, anti-collision and comms constraints (eqs. 40-43) as feasibility;
-when no joint candidate is feasible the least total violation wins (ties by the criterion).
+Each decision is :func:`~.optimize.optimize_headings` (:mod:`.optimize`: the candidate set,
+the criterion of the CRLB and the constraints as feasibility, paper eqs. 37-43).
 Central processing delays the decision by compute time plus comms latency
 (:meth:`CRTOPlanner.decision_delay`), the mechanism the paper blames for CRTO's accuracy loss.
 
-:func:`~.optimize.optimize_headings` (:mod:`.optimize`) solves one decision; the planner here
-adds what spans decisions: the committed fallbacks, the pending commands of a delayed
+The planner adds what spans decisions: the committed fallbacks, the pending commands of a delayed
 decision (:mod:`aoaswarm.planners.pending`) and the swarm left after a loss (:mod:`.active`).
 """
 

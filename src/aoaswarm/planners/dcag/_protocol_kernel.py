@@ -381,12 +381,12 @@ def priority_orbit_full(
     ch = np.empty((M, nc))
     un = np.empty((M, nc))
     known = np.empty(M, dtype=np.int64)
-    cont = np.empty(M, dtype=np.int64)
     P = np.empty(4)
     use_p = has_cov or has_info
     vs = np.empty(nc)
     ws = np.empty(nc)
     ps = np.empty(nc)
+    miss = np.empty(nc)
     elig = np.empty(nc, dtype=np.bool_)
     for b in range(B):
         p_bad = False
@@ -397,87 +397,28 @@ def priority_orbit_full(
         for a in range(M):
             px, py = pos[b, a, 0], pos[b, a, 1]
             ex, ey = est[b, a, 0], est[b, a, 1]
-            dx, dy = ex - px, ey - py
             qx, qy = px - ex, py - ey
             r_now = math.sqrt(qx * qx + qy * qy)  # the UAV's range (safety.near_margin)
             h0 = cur[b, a]
-            for c in range(nc):
-                if c == 0:
-                    off = min(max(_wrap_pi(u[b, a] - h0), -u_max), u_max)
-                else:
-                    off = grid[c - 1]
-                h = _wrap_pi(h0 + off)
-                cand[a, c] = h
-                ck, sk = math.cos(h), math.sin(h)
-                if abs(off) >= u_max * (1.0 - 1e-9):
-                    s = 1.0 if off > 0.0 else (-1.0 if off < 0.0 else 0.0)
-                else:
-                    s = -1.0 if ck * dy - sk * dx > 0.0 else 1.0
-                turn[a, c] = s
-                g = h + s * q_turn
-                ox = px + step * ck + rho * math.cos(g)
-                oy = py + step * sk + rho * math.sin(g)
-                cx[a, c], cy[a, c] = ox, oy
-                ph = 0.5 * (h - s * q_phase)
-                sh[a, c], ch[a, c] = math.sin(ph), math.cos(ph)
-                rx, ry = ox - ex, oy - ey
-                dc = math.sqrt(rx * rx + ry * ry)
-                ml, mh = _margins(_sigma(P, use_p, rx, ry), p_bad, r_now, k_sig, cap)
-                rmin = max(dc - rho, rho * cosh - dc)
-                un[a, c] = max(r_low + ml - rmin, 0.0) + max(dc + rho + mh - r_high, 0.0)
+            for c in range(nc):  # every candidate's orbit, set up at once
+                off = min(max(_wrap_pi(u[b, a] - h0), -u_max), u_max) if c == 0 else grid[c - 1]
+                cand[a, c] = _wrap_pi(h0 + off)
+                _setup(a, c, cand[a, c], off, px, py, ex, ey, r_now, u_max, step, rho, cosh,
+                       q_turn, q_phase, r_low, r_high, k_sig, cap, P, use_p, p_bad,
+                       turn, cx, cy, sh, ch, un)  # fmt: skip
             if has_commit:
                 s0 = committed[b, a]
             else:  # away from the estimate (safety.fallback_directions of the heading)
-                s0 = -1.0 if math.cos(h0) * dy - math.sin(h0) * dx > 0.0 else 1.0
-            cont[a] = n if s0 > 0 else 1
-            known[a] = cont[a]
+                s0 = -1.0 if math.cos(h0) * (ey - py) - math.sin(h0) * (ex - px) > 0.0 else 1.0
+            known[a] = n if s0 > 0 else 1
         bad = False
         for i in range(M):
-            best_c, best_v, best_miss = 0, np.inf, np.inf
-            # the least pair violation, then the least total violation among those, then
-            # the closest to the proposal, each within 1e-9 (protocol.priority_filter)
-            any_nan = False
-            p_nan = False
-            best_p = np.inf
-            for c in range(nc):
-                v = un[i, c]
-                w = v
-                pc = 0.0
-                for j in range(M):
-                    if j == i or not active[b, j]:
-                        continue
-                    kj = known[j]
-                    pv = _pair(
-                        cx[i, c], cy[i, c], turn[i, c], sh[i, c], ch[i, c],
-                        cx[j, kj], cy[j, kj], turn[j, kj], sh[j, kj], ch[j, kj],
-                        rho, cosh, c_low, c_high,
-                    )  # fmt: skip
-                    v += pv
-                    pc += pv
-                    w = _nan_max(w, pv)
-                vs[c], ws[c], ps[c] = v, w, pc
-                if math.isnan(pc):
-                    p_nan = True
-                elif pc < best_p:
-                    best_p = pc
-            # numpy's semantics: a nan makes the minimum nan and nothing is within 1e-9 of
-            # it (a nan pair minimum: every candidate is inf, all tie); argmin of all-inf
-            # takes the first (the proposal); a nan distance to the proposal wins argmin
-            for c in range(nc):
-                elig[c] = p_nan or ps[c] <= best_p + eps
-                if elig[c] and not p_nan:
-                    if math.isnan(vs[c]):
-                        any_nan = True
-                    elif vs[c] < best_v:
-                        best_v = vs[c]
-            if not any_nan:
-                for c in range(nc):
-                    if elig[c] and (p_nan or vs[c] <= best_v + eps):
-                        miss = abs(_wrap_pi(cand[i, c] - u[b, i]))
-                        if miss < best_miss or (math.isnan(miss) and not math.isnan(best_miss)):
-                            best_c, best_miss = c, miss
-            best_w = ws[best_c]
-            if active[b, i] and best_w > slack:
+            for c in range(nc):  # every candidate checked, then the rule on all of them
+                vs[c], ws[c], ps[c] = _check(b, i, c, M, active, known, turn, cx, cy, sh, ch,
+                                             un, rho, cosh, c_low, c_high)  # fmt: skip
+                miss[c] = abs(_wrap_pi(cand[i, c] - u[b, i]))
+            best_c = _least(vs, ps, miss, elig, nc, eps)
+            if active[b, i] and ws[best_c] > slack:
                 bad = True
             out_u[b, i] = cand[i, best_c]
             out_dir[b, i] = turn[i, best_c]

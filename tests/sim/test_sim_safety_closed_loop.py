@@ -18,8 +18,9 @@ Sizes: the issue's 200 runs x 200 steps for every calm case except exhaustive CR
 allows 40 violating ones) but 24 for exhaustive CRTO (4824 run-steps, 4 allowed; it rolls out
 the outbound fallback of every joint candidate); 8 per negative control. Measured in wind at
 200 runs (main f29d02f, seed 1299): straight 0.08 % of run-steps below R_l or c_l (closest pair
-175 m, range 924 m; 20 s CPU), DCAG 0.02 % (226 m, 981 m; 15 s), CRTO fast 0.035 % (226 m,
-938 m; 30 s). With the compiled CRTO tables/solver and the compiled DCAG protocol a
+175 m, range 924 m; 20 s CPU), DCAG 0.02 % with the per-M net (226 m, 981 m; 15 s) and 0.05 %
+with the size-independent default flown here (226 m, 942 m; main 7b7b6f1), CRTO fast 0.035 %
+(226 m, 938 m; 30 s). With the compiled CRTO tables/solver and the compiled DCAG protocol a
 200 x 200 calm case costs 1-27 s CPU (M = 8 CRTO fast the most; measured one by one on the
 2-core VM at load ~2 beside a test run, 2026-12-17 18:30 UTC; the sum over the 28 calm
 cases at 200 runs ~3 min CPU).

@@ -7,8 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from ..errors import InputError
+
 #: cap on the doubles of one block of pre-drawn normals (B x steps x draws), ~16 MB
 BLOCK_DOUBLES = 2_000_000
+#: ways of drawing the normals (the same numbers): numba kernel or numpy's generators
+STREAM_IMPLS = ("compiled", "numpy")
 
 
 def run_seed(seed: int, run: int) -> np.random.SeedSequence:
@@ -17,23 +21,47 @@ def run_seed(seed: int, run: int) -> np.random.SeedSequence:
 
 
 class RunStreams:
-    """Per-run generators handing out one vector of standard normals per run and time."""
+    """Per-run generators handing out one vector of standard normals per run and time.
 
-    def __init__(self, seed: int, runs: np.ndarray, n_draw: int, n_times: int):
-        self.gens = [np.random.Generator(np.random.PCG64(run_seed(seed, b))) for b in runs]
+    Run ``b``'s normals are those of ``Generator(PCG64(run_seed(seed, b))).standard_normal``,
+    drawn a block of times at once into one reused buffer (a returned vector is valid until
+    the next block is drawn). ``impl="numpy"`` draws them with the numpy generators (the
+    reference); ``"compiled"`` (default) with :func:`aoaswarm.sim._normals.fill_normals`,
+    bit for bit the same numbers at ~2x the speed.
+    """
+
+    def __init__(self, seed: int, runs: np.ndarray, n_draw: int, n_times: int, *, impl="compiled"):
+        if impl not in STREAM_IMPLS:
+            raise InputError(f"`impl` must be one of {STREAM_IMPLS}, got {impl!r}")
+        bits = [np.random.PCG64(run_seed(seed, b)) for b in runs]
+        self.impl = impl
+        if impl == "numpy":
+            self.gens = [np.random.Generator(bg) for bg in bits]
+        else:
+            from ._normals import pcg_states
+
+            self._state = pcg_states(bits)
         self.n = n_draw
         self.block = max(1, min(n_times, BLOCK_DOUBLES // max(1, len(runs) * n_draw)))
-        self._buf = np.empty((len(runs), 0, n_draw))
-        self._i = 0
+        self._buf = np.empty((len(runs), self.block, n_draw))
+        self._i = self.block
 
     def next(self) -> np.ndarray:
-        if self._i >= self._buf.shape[1]:
-            self._buf = np.empty((len(self.gens), self.block, self.n))
-            for b, g in enumerate(self.gens):
-                g.standard_normal(out=self._buf[b])
+        """The next time's normals ``(B, n_draw)`` (a view into the block buffer)."""
+        if self._i >= self.block:
+            self._fill()
             self._i = 0
         self._i += 1
         return self._buf[:, self._i - 1]
+
+    def _fill(self):
+        if self.impl == "numpy":
+            for b, g in enumerate(self.gens):
+                g.standard_normal(out=self._buf[b])
+            return
+        from ._normals import fill_normals
+
+        fill_normals(self._state, self._buf.reshape(self._buf.shape[0], -1))
 
 
 def planner_rngs(seed: int, runs: np.ndarray) -> list[np.random.Generator]:

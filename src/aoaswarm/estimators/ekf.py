@@ -43,11 +43,14 @@ from functools import partial
 import numpy as np
 
 from ..core._validate import as_float_array, positive_int, positive_scalar
+from ..core.noise import RangeDependentNoise
 from ..errors import InputError
 from ._common import check_noise
 from .base import FilterState, RecursiveEstimator
 
 MOTIONS = ("static", "cv")
+#: implementations of :meth:`EKF.update`: compiled kernels (default) or the numpy reference
+IMPLS = ("compiled", "numpy")
 
 #: bit of :attr:`KalmanState.flags`: a bearing was skipped because the estimate was within
 #: ``min_range`` of its sensor (the bearing and its Jacobian are undefined there)
@@ -86,6 +89,9 @@ class _KalmanFilter(RecursiveEstimator):
     motion: str = "static"
     process_noise: float = 0.0
     min_range: float = 1e-3
+    #: ``"compiled"``: :meth:`update` runs the bit-identical kernels of :mod:`._ekf_kernel`
+    #: where they apply (:meth:`_compiled`); ``"numpy"``: always the numpy reference
+    impl: str = "compiled"
 
     #: linearizations per scalar update (1: plain EKF)
     _iterations = 1
@@ -99,6 +105,8 @@ class _KalmanFilter(RecursiveEstimator):
             positive_scalar("process_noise", self.process_noise, allow_zero=True),
         )
         object.__setattr__(self, "min_range", positive_scalar("min_range", self.min_range))
+        if self.impl not in IMPLS:
+            raise InputError(f"`impl` must be one of {IMPLS}, got {self.impl!r}")
 
     @property
     def dim(self) -> int:
@@ -197,10 +205,15 @@ class _KalmanFilter(RecursiveEstimator):
             log_s, m_s = _check_scatter(scatter, m)
             c_mean, r_log = _log_chi2_moments(n - 1)
         # batch-last working layout: x (n, B), P (n, n, B) make every slice contiguous
-        xt = np.ascontiguousarray(x.T)
-        Pt = np.ascontiguousarray(np.moveaxis(P, 0, -1))
+        xt = np.array(x.T, order="C")
+        Pt = np.array(np.moveaxis(P, 0, -1), order="C")
         cz, sz = np.cos(z), np.sin(z)
         nis = np.full((B, s.shape[1]), np.nan)
+        if self._compiled(noise):
+            flags = _compiled_updates(xt, Pt, s, z, m, cz, sz, noise, n, nis, flags, self)
+            if log_s is not None:
+                _compiled_scatter(xt, Pt, s, log_s, m_s, noise, c_mean, r_log, self)
+            return self._posterior(xt, Pt, flags, nis)
         for j in range(s.shape[1]):
             lin = partial(self._linearize, s=s[:, j], cz=cz[:, j], sz=sz[:, j], noise=noise, n=n)
             xt, Pt, ok = self._scalar_update(xt, Pt, lin, m[:, j], nis=nis[:, j])
@@ -216,10 +229,23 @@ class _KalmanFilter(RecursiveEstimator):
                     r_log=r_log,
                 )
                 xt, Pt, _ = self._scalar_update(xt, Pt, lin, m_s[:, j])
+        return self._posterior(xt, Pt, flags, nis)
+
+    def _posterior(self, xt, Pt, flags, nis):
         x = np.ascontiguousarray(xt.T)
         P = np.ascontiguousarray(np.moveaxis(Pt, -1, 0))
         flags = flags | np.where(_not_pd(P), FLAG_NOT_PD, 0)
         return KalmanState(x=x, P=P, flags=flags, nis=nis)
+
+    def _compiled(self, noise) -> bool:
+        """Whether :meth:`update` runs the compiled kernels (:mod:`._ekf_kernel`): the EKF
+        with one linearization, the paper's noise model and ``impl="compiled"``."""
+        return (
+            self.impl == "compiled"
+            and self._iterations == 1
+            and type(self) is EKF
+            and type(noise) is RangeDependentNoise
+        )
 
     def _scalar_update(self, xt, Pt, linearize, m, nis=None):
         r"""One scalar update (``self._iterations`` linearizations), Joseph form.
@@ -290,6 +316,40 @@ def _not_pd(P):
         return np.zeros(P.shape[0], dtype=bool)
     except np.linalg.LinAlgError:
         return ~(np.linalg.eigvalsh(P)[:, 0] > 0)
+
+
+def _kernel_params(flt, noise) -> np.ndarray:
+    """``[min_range**2, r0, beta, floor, 2 beta]`` of :mod:`._ekf_kernel`, as the reference
+    forms them."""
+    return np.array(
+        [flt.min_range * flt.min_range, noise.r0, noise.beta, noise.floor, 2.0 * noise.beta]
+    )
+
+
+def _compiled_updates(xt, Pt, s, z, m, cz, sz, noise, n, nis, flags, flt):
+    """The bearings' scalar updates by the compiled kernels (in place); returns ``flags``."""
+    from . import _ekf_kernel as kern
+
+    B = xt.shape[1]
+    prm = _kernel_params(flt, noise)
+    num, den, ok = np.empty(B), np.empty(B), np.empty(B, dtype=bool)
+    for j in range(s.shape[1]):
+        kern.bearing_pre(xt, s, cz, sz, j, num, den)
+        nu = np.arctan2(num, den)  # wrap(z - phi(x)), numpy's as in EKF._linearize
+        kern.bearing_post(xt, Pt, s, m, j, nu, prm, float(n), nis, ok)
+        flags = flags | np.where(m[:, j] & ~ok, FLAG_ON_SENSOR, 0)
+    return flags
+
+
+def _compiled_scatter(xt, Pt, s, log_s, m_s, noise, c_mean, r_log, flt):
+    """The scatters' scalar updates by the compiled kernels (in place)."""
+    from . import _ekf_kernel as kern
+
+    prm = _kernel_params(flt, noise)
+    var = np.empty(xt.shape[1])
+    for j in range(s.shape[1]):
+        kern.scatter_pre(xt, s, j, prm, var)
+        kern.scatter_post(xt, Pt, s, log_s, m_s, j, np.log(var), prm, c_mean, r_log)
 
 
 def _log_chi2_moments(k: int) -> tuple[float, float]:

@@ -53,3 +53,67 @@ def test_run_streams_compiled_equals_numpy(monkeypatch, block_doubles):
 def test_run_streams_impl_is_checked():
     with pytest.raises(ValueError, match="impl"):
         RunStreams(0, np.arange(2), 3, 4, impl="fast")
+
+
+def test_sample_sums_equal_numpys_mean_and_sum_of_squares():
+    """numpy's pairwise order for every row length the kernel takes (1..128), on views of a
+    block buffer as the engine passes them; longer rows go to numpy."""
+    from aoaswarm.sim._sample_stats import MAX_SAMPLES
+    from aoaswarm.sim.engine import _sample_sums
+
+    rng = np.random.default_rng(8)
+    buf = rng.standard_normal((40, 3, 3 * 130 + 5)) * 10.0 ** rng.integers(-8, 8, (40, 3, 1))
+    for N in [*range(1, 20), 31, 48, 50, 63, 64, 65, 127, MAX_SAMPLES, 130]:
+        z = buf[:, 1, : 3 * N + 5]
+        ref = _sample_sums(z, 40, 3, N, True, "numpy")
+        out = _sample_sums(z, 40, 3, N, True, "compiled")
+        assert np.array_equal(ref[0], out[0]) and np.array_equal(ref[1], out[1]), N
+    assert _sample_sums(buf[:, 0], 40, 3, 50, False, "compiled")[1] is None
+
+
+def _references(monkeypatch):
+    """Every fast path of the loop switched to its numpy reference."""
+    from aoaswarm.estimators import ekf
+    from aoaswarm.sim import engine
+
+    monkeypatch.setattr(engine._Loop, "impl", "numpy")
+    monkeypatch.setattr(ekf._KalmanFilter, "_compiled", lambda self, noise: False)
+
+
+def _arrays(res):
+    v = res.violations
+    out = {
+        f: getattr(res, f)
+        for f in ("positions", "headings", "estimates", "position_cov", "emitter", "crlb_trace")
+    }
+    out.update(nis=res.nis, local=res.local_estimates)
+    out.update({f"v_{f}": getattr(v, f) for f in ("turn", "range", "range_true", "pair", "unsafe")})
+    return out
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("planner", ["crto", "dcag"])
+@pytest.mark.parametrize(
+    "name,upd",
+    [
+        ("paper-3uav", {}),
+        ("paper-3uav-wind", {"comms.loss_prob": 0.3, "comms.latency_steps": 1}),
+        ("paper-3uav", {"comms.loss_prob": 0.2, "estimator.distributed": True}),
+    ],
+)
+def test_closed_loop_fast_paths_equal_references(monkeypatch, planner, name, upd):
+    """A seeded 20-run x 50-step closed loop gives byte-identical SimulationResult arrays with
+    the compiled streams, sample sums and EKF updates and with all their numpy references
+    (calm and wind, comms loss and latency, central and distributed estimation)."""
+    from aoaswarm.sim import preset, run_simulation
+
+    sc = preset(name).with_updates({"runs": 20, "steps": 50, "seed": 77, **upd})
+    fast = _arrays(run_simulation(sc, planner=planner))
+    with monkeypatch.context() as mp:
+        _references(mp)
+        ref = _arrays(run_simulation(sc, planner=planner))
+    for k, a in ref.items():
+        if a is None:
+            assert fast[k] is None, k
+        else:
+            assert np.array_equal(a, fast[k], equal_nan=True), k

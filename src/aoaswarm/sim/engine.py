@@ -225,6 +225,10 @@ class _Shared(NamedTuple):
 
 
 class _Loop:
+    #: "compiled": the bit-identical kernels of ``sim._normals`` and ``sim._sample_stats``;
+    #: "numpy": their numpy references (tests compare the two)
+    impl = "compiled"
+
     def __init__(self, sc: Scenario, planner: Planner, runs: np.ndarray, seed: int):
         self.sc, self.planner, self.runs, self.seed = sc, planner, runs, seed
         self.B, self.M, self.K = runs.size, sc.n_uavs, sc.steps
@@ -246,13 +250,12 @@ class _Loop:
         r2 = d[..., 0] ** 2 + d[..., 1] ** 2
         phi = np.arctan2(d[..., 1], d[..., 0])
         var = self.noise.variance(np.sqrt(r2))
-        zs = z[:, : self.M * self.N].reshape(self.B, self.M, self.N)
-        zbar = zs.mean(axis=-1)
+        zbar, sumsq = _sample_sums(z, self.B, self.M, self.N, scatter, self.impl)
         mean = np.asarray(wrap_pi(phi + np.sqrt(var) * zbar))
         if not scatter:
             return mean, None
         # S = sigma^2 (sum z^2 - N zbar^2), sigma^2 chi^2_{N-1} (estimators.measure)
-        chi2 = np.maximum((zs * zs).sum(axis=-1) - self.N * zbar * zbar, 0.0)
+        chi2 = np.maximum(sumsq - self.N * zbar * zbar, 0.0)
         return mean, var * chi2
 
     def _truth_info(self, pos, emitter):
@@ -393,7 +396,7 @@ class _Loop:
         wall = np.zeros(K)
 
         bound = TruthBound(sc, B)
-        streams = RunStreams(self.seed, self.runs, self.n_draw, K + 1)
+        streams = RunStreams(self.seed, self.runs, self.n_draw, K + 1, impl=self.impl)
         self.flt = flt = FaultState(sc.faults, B, M)
         perfect = self.comms.perfect and not sc.faults.affects_comms
         cstate = None if perfect else CommsState(self.comms, pos0, head0)
@@ -540,6 +543,20 @@ class _Loop:
             active=None if not sc.faults.lost else np.repeat(sc.faults.active(n, M)[None], B, 0),
             nis=out_nis[:, :n],
         )
+
+
+def _sample_sums(z, B, M, N, sumsq: bool, impl: str):
+    """Mean ``(B, M)`` of each UAV's ``N`` normals and (if ``sumsq``) their sum of squares:
+    :func:`aoaswarm.sim._sample_stats.sample_sums` (bit for bit) or numpy (``impl="numpy"``,
+    the reference; ``N > MAX_SAMPLES``)."""
+    from ._sample_stats import MAX_SAMPLES, sample_sums
+
+    if impl == "numpy" or N > MAX_SAMPLES:
+        zs = z[:, : M * N].reshape(B, M, N)
+        return zs.mean(axis=-1), ((zs * zs).sum(axis=-1) if sumsq else None)
+    mean, sq = np.empty((B, M)), np.empty((B, M))
+    sample_sums(z, M, N, mean, sq)
+    return mean, (sq if sumsq else None)
 
 
 def _range_violation(positions, estimate, c) -> np.ndarray:

@@ -3,8 +3,11 @@
 Per M it times, on this machine, in one run:
 
 - ``decision_time_s``: one swarm decision of :class:`~aoaswarm.planners.dcag.DCAGPlanner`
-  for a single run (features, onnxruntime, decoding, safety filter; the compiled kernels,
-  ``impl="numba"``): the best of 5 rounds of the median of ``repeats / 5`` calls;
+  for a single run as installed (features, networks, decoding, safety filter and protocol:
+  for one run the compiled forward pass, all in one call, :mod:`aoaswarm.planners.dcag._fused`):
+  the best of 5 rounds of the median of ``repeats / 5`` calls;
+- ``onnxruntime_decision_time_s``: the same with onnxruntime evaluating the networks
+  (``DCAGPolicy.forward = "onnxruntime"``: the kernels called one by one around it);
 - ``policy_time_s``: the same without the safety filter;
 - ``decisions_per_s_batched``: UAV decisions per second for a batch of runs (``B * M``
   decisions per call, best of 5 calls), the best over batch sizes ``BATCHES`` (``per_batch``
@@ -15,10 +18,10 @@ Per M it times, on this machine, in one run:
   the same rounds, interleaved with the kernels (``speedup_single``, ``speedup_batched``:
   reference time / kernel time);
 - ``compiled_forward_decision_time_s``: ``decision_time_s`` with the compiled forward pass
-  of :mod:`aoaswarm.planners.dcag.forward` evaluating the networks instead of onnxruntime
-  (``DCAGPolicy.forward = "compiled"``); ``numpy_forward_time_s``: a bare numpy float32
-  forward pass of the same networks for the M agents of one run (issue 15's yardstick;
-  ``compiled_decision_over_numpy_forward`` = the one / the other), timed in the same rounds;
+  forced (``DCAGPolicy.forward = "compiled"``: the default's choice for one run);
+  ``numpy_forward_time_s``: a bare numpy float32 forward pass of the same networks for the M
+  agents of one run (issue 15's yardstick; ``compiled_decision_over_numpy_forward`` = the
+  one / the other), timed in the same rounds;
 - ``crto_fast_decision_time_s``: one swarm decision of CRTO's ``fast`` solver (same state);
 - ``set_decision_time_s``, ``set_decisions_per_s_batched`` (where the size-independent model
   is bundled): the same single-run and batched decisions of the size-independent policy
@@ -169,11 +172,16 @@ def bench_dcag(
             planner.reset(batch=1, n_uavs=m, context=context)
             reference = DCAGPlanner(policy, impl="numpy")
             reference.reset(batch=1, n_uavs=m, context=context)
-            # the same planner with the compiled forward pass of the networks (issue 15)
+            # the same planner with the compiled forward pass of the networks (issue 15), and
+            # with onnxruntime
             cf_policy = DCAGPolicy(policy._model, source=policy.source)
             cf_policy.forward = "compiled"
             cf_planner = DCAGPlanner(cf_policy)
             cf_planner.reset(batch=1, n_uavs=m, context=context)
+            ort_policy = DCAGPolicy(policy._model, source=policy.source)
+            ort_policy.forward = "onnxruntime"
+            ort_planner = DCAGPlanner(ort_policy)
+            ort_planner.reset(batch=1, n_uavs=m, context=context)
             one = _state(1, m, rng)
             bare = _numpy_forward(policy, one)
             timed = [
@@ -181,11 +189,12 @@ def bench_dcag(
                 lambda: reference.plan(one, context, rng),  # noqa: B023
                 lambda: cf_planner.plan(one, context, rng),  # noqa: B023
                 bare,
+                lambda: ort_planner.plan(one, context, rng),  # noqa: B023
             ]
             if set_planner is not None:
                 set_planner.reset(batch=1, n_uavs=m, context=context)
                 timed.append(lambda: set_planner.plan(one, context, rng))  # noqa: B023
-            t_one, t_ref, t_cf, t_bare, *t_set = _paired_times(timed, repeats)
+            t_one, t_ref, t_cf, t_bare, t_ort, *t_set = _paired_times(timed, repeats)
             t_pol = _median_time(
                 lambda: policy.decide(  # noqa: B023
                     one.local_positions,  # noqa: B023
@@ -231,6 +240,7 @@ def bench_dcag(
                 "reference_per_batch": ref_batch,
                 "speedup_single": t_ref / t_one,
                 "speedup_batched": max(per_batch.values()) / max(ref_batch.values()),
+                "onnxruntime_decision_time_s": t_ort,
                 "compiled_forward_decision_time_s": t_cf,
                 "numpy_forward_time_s": t_bare,
                 "compiled_decision_over_numpy_forward": t_cf / t_bare,

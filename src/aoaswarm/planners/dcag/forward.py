@@ -8,24 +8,27 @@ The exported graph (:mod:`aoaswarm.learning.export`) is one small MLP per agent,
    + b^{(l)}_{a}\right), \qquad y_a = z^{(L-1)}_{a} W^{(L-1)}_{a} + b^{(L-1)}_{a}
 
 :class:`CompiledForward` reads the initializers with ``onnx.numpy_helper`` (it refuses any
-other graph, so the caller keeps onnxruntime for it) and evaluates the same function in
-float64 from the float32 weights and features, agent by agent; the result is rounded to
-float32 like onnxruntime's. onnxruntime stays the reference (and the faster path for large
-batches: its MLAS GEMMs win from ~1e5 multiply-adds per call, :data:`COMPILED_MAX_MACS`),
-and the default of :class:`~aoaswarm.planners.dcag.policy.DCAGPolicy` (:data:`DEFAULT_FORWARD`).
-Agreement (``tests/planners/test_dcag_forward.py``, 10^5 random feature rows per bundled
-model): within 1e-6 x max(1, |y|) of a float64 numpy forward (the final float32 rounding);
-onnxruntime, float32 throughout, is itself up to 9.2e-6 off that reference for the 64x64
-nets (outputs up to 26), so compiled and onnxruntime differ by up to 9.5e-6 (4.5e-6
-relative; 1.0-1.7e-6 for the paper-mode nets); class decisions equal wherever the top two
-logits are not within 1e-4; flown paths identical in a 100-run x 200-step closed loop for
-the bundled "classes" models (M = 2, 3). The paper-mode models' continuous ("dual") heads
-move with the ~1e-6 output difference (decisions within 9e-7 rad of onnxruntime's on the
-same views), so their flown paths part after a few steps. The size-independent model
-(:mod:`.setpolicy`) has no compiled pass: onnxruntime evaluates it.
+other graph, so the caller keeps onnxruntime for it) and evaluates the same function with
+onnxruntime's own float32 arithmetic, agent by agent:
 
-``tanh`` uses :math:`\tanh|x| = (1 - e)/(1 + e)`, :math:`e = e^{-2|x|}`, with the
-polynomial ``exp_neg`` of :mod:`._kernels` (2 ulp; absolute error of tanh < 1e-15).
+- ``MatMul`` then ``Add``: each output starts from 0, the products are added in input order
+  with one fused multiply-add each (the accumulation order of onnxruntime's MLAS GEMM
+  kernel), then the bias is added (:func:`dense32`);
+- ``Tanh``: MLAS's rational approximation :math:`v P(v^2) / Q(v^2)`, :math:`v =
+  \mathrm{clip}(x, -9, 9)` (:func:`tanh32`).
+
+The outputs are then onnxruntime's **bit for bit** whenever onnxruntime runs its GEMM
+(two or more runs in the batch): 0 difference on 10^5 random feature rows of every bundled
+model and on 4e5 tanh arguments (``tests/planners/test_dcag_forward.py``). onnxruntime on a
+batch of one run takes a matrix-vector path with another summation order, up to 7.6e-6
+(2.5e-7 relative) off its own batched outputs: the compiled pass gives a run the same bits
+alone as in any batch. Both are float32: against a float64 numpy forward of the same weights
+they are up to 9.2e-6 off (outputs up to 26).
+
+:data:`DEFAULT_FORWARD` (``"auto"``): the compiled pass up to :data:`COMPILED_MAX_MACS`
+multiply-adds per call, onnxruntime's batched GEMMs above it, so the choice never changes a
+decision. onnxruntime stays the reference (``forward = "onnxruntime"``).
+
 Compiled on first use and cached on disk (``cache=True``).
 """
 
@@ -36,86 +39,118 @@ import itertools
 import numba
 import numpy as np
 
-from ._kernels import exp_neg
+#: what :class:`~aoaswarm.planners.dcag.policy.DCAGPolicy` uses by default: the compiled
+#: pass for small calls, onnxruntime for large ones (the same bits either way: module
+#: docstring); ``"compiled"`` and ``"onnxruntime"`` force one of them
+DEFAULT_FORWARD = "auto"
 
-#: what :class:`~aoaswarm.planners.dcag.policy.DCAGPolicy` uses by default: onnxruntime, so
-#: that a run's decisions do not depend on how many runs share its batch (onnxruntime's
-#: batched graph gives the same bits at any batch size; the compiled pass differs from it by
-#: ~1e-6 relative, which can flip a near-tie). ``"compiled"`` is opt-in
-#: (``policy.forward = "compiled"``), as is ``"auto"``.
-DEFAULT_FORWARD = "onnxruntime"
-
-#: multiply-adds per call (rows x per-row MACs) up to which
-#: :class:`~aoaswarm.planners.dcag.policy.DCAGPolicy` uses the compiled forward pass when its
-#: ``forward`` is ``"auto"``; above it onnxruntime's batched float32 GEMMs are faster
-#: (measured: equal at ~7e4-1.2e5 MACs, BENCHMARKS.md, dcag)
-COMPILED_MAX_MACS = 100_000
+#: multiply-adds per call (rows x per-row MACs) up to which ``forward="auto"`` uses the
+#: compiled pass; above it onnxruntime's batched float32 GEMMs are faster (measured on the
+#: 2-core VM, 2026-12-17: the compiled pass 5.8x / 5.1x / 2.7x faster for one run of M = 2 / 3
+#: / 8, equal at ~0.5-1e6 MACs, onnxruntime ~2x faster from 3e6: BENCHMARKS.md, dcag)
+COMPILED_MAX_MACS = 500_000
 
 
-@numba.njit(cache=True, error_model="numpy", nogil=True)
-def _tanh(x):
-    e = exp_neg(-2.0 * abs(x))
-    t = (1.0 - e) / (1.0 + e)
-    return t if x >= 0.0 else -t
+_F32 = np.float32
+# onnxruntime's Tanh (MLAS ``MlasComputeTanh``): the rational minimax form on [-9, 9]
+_TA = tuple(_F32(v) for v in (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05,
+                               5.12229709037114e-08, -8.60467152213735e-11,
+                               2.00018790482477e-13, -2.76076847742355e-16))  # fmt: skip
+_TB = tuple(_F32(v) for v in (4.89352518554385e-03, 2.26843463243900e-03,
+                               1.18534705686654e-04, 1.19825839466702e-06))  # fmt: skip
+_A1, _A3, _A5, _A7, _A9, _A11, _A13 = _TA
+_B0, _B2, _B4, _B6 = _TB
+_LO, _HI = _F32(-9.0), _F32(9.0)
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy", fastmath={"contract"})
+def tanh32(x):
+    r""":math:`\tanh x` in float32 as onnxruntime computes it: :math:`v = \mathrm{clip}(x, -9,
+    9)`, :math:`s = v^2`, :math:`v\,P(s) / Q(s)` (degree 6 / 3 in ``s``, Horner, one FMA per
+    step; branch-free, so the output loops vectorize). Inlined: the bits are onnxruntime's
+    where the caller is compiled with ``fastmath={"contract"}`` (the FMAs), as
+    :func:`mlp_forward` is."""
+    v = min(max(x, _LO), _HI)
+    s = v * v
+    p = s * _A13 + _A11
+    p = p * s + _A9
+    p = p * s + _A7
+    p = p * s + _A5
+    p = p * s + _A3
+    p = p * s + _A1
+    q = s * _B6 + _B4
+    q = q * s + _B2
+    q = q * s + _B0
+    return (p * v) / q
+
+
+@numba.njit(inline="always", cache=True, error_model="numpy", fastmath={"contract"})
+def dense32(h, n_in, wa, ba, acc):
+    """``acc[j] = (sum_i h[i] wa[i, j]) + ba[j]`` in float32: the products added from zero in
+    input order, one FMA each, then the bias (onnxruntime's ``MatMul`` then ``Add``, bit for
+    bit), four inputs per pass over the outputs."""
+    n_out = wa.shape[1]
+    for j in range(n_out):
+        acc[j] = _F32(0.0)
+    n4 = n_in - n_in % 4
+    for i in range(0, n4, 4):
+        h0, h1, h2, h3 = h[i], h[i + 1], h[i + 2], h[i + 3]
+        w0, w1, w2, w3 = wa[i], wa[i + 1], wa[i + 2], wa[i + 3]
+        for j in range(n_out):
+            t = acc[j]
+            t += h0 * w0[j]
+            t += h1 * w1[j]
+            t += h2 * w2[j]
+            t += h3 * w3[j]
+            acc[j] = t
+    for i in range(n4, n_in):
+        hi = h[i]
+        wi = wa[i]
+        for j in range(n_out):
+            acc[j] += hi * wi[j]
+    for j in range(n_out):
+        acc[j] = acc[j] + ba[j]
+
+
+#: ``layout`` header of :func:`mlp_forward`: number of layers, widest layer, outputs, relu
+_L_N, _L_WIDTH, _L_OUT, _L_RELU, _L_HEAD = 0, 1, 2, 3, 4
 
 
 @numba.njit(cache=True, error_model="numpy", nogil=True, fastmath={"contract"})
-def mlp_forward(x, ws, bs, relu, width, out):
-    """``out[b, a] = MLP_a(x[b, a])`` for float32 ``x`` ``(B, M, F)`` into float32 ``out``.
+def mlp_forward(x, flat, layout, out):
+    """``out[b, a] = MLP_a(x[b, a])`` for float32 ``x`` ``(B, M, F)`` into float32 ``out``
+    ``(B, M, O)``.
 
-    ``ws``: tuple of float32 ``(M, n_in, n_out)`` weights (the ONNX initializers, read as
-    float32: each product is formed in float64 from the exact float32 value, bit for bit
-    what float64 copies give, at half the memory traffic: 1.2x faster at M = 8, whose
-    float64 weights (580 kB) do not fit a 512 kB L2), ``bs`` of float64 ``(M, n_out)``
-    biases; ``relu``: ReLU instead of tanh on the hidden layers; ``width``: the widest layer.
+    ``flat``: every layer's float32 weights ``(M, n_in, n_out)`` and biases ``(M, n_out)``
+    (the ONNX initializers; the last layer's outputs padded with zero columns to a multiple
+    of 8, ``O`` <= its width), one after the other; ``layout`` (int64): ``[n_layers, width,
+    O, relu]``, then per layer ``[weight offset, n_in, n_out, bias offset]``
+    (:class:`CompiledForward` builds both).
     """
     nb, m, nf = x.shape
-    n_layers = len(ws)
-    h = np.empty(width)
-    acc = np.empty(width)
+    n_layers, width = layout[_L_N], layout[_L_WIDTH]
+    relu = layout[_L_RELU] != 0
+    n_o = out.shape[2]
+    h = np.empty(width, np.float32)
+    acc = np.empty(width, np.float32)
     for b in range(nb):
         for a in range(m):
             for i in range(nf):
                 h[i] = x[b, a, i]
-            n_in = nf
             for layer in range(n_layers):
-                w = ws[layer]
-                bias = bs[layer]
-                n_out = w.shape[2]
-                wa = w[a]
-                ba = bias[a]
-                for j in range(n_out):
-                    acc[j] = ba[j]
-                # eight input rows per pass over the outputs (contiguous rows: vectorized)
-                n8 = n_in - n_in % 8
-                for i in range(0, n8, 8):
-                    h0, h1, h2, h3 = h[i], h[i + 1], h[i + 2], h[i + 3]
-                    h4, h5, h6, h7 = h[i + 4], h[i + 5], h[i + 6], h[i + 7]
-                    w0, w1, w2, w3 = wa[i], wa[i + 1], wa[i + 2], wa[i + 3]
-                    w4, w5, w6, w7 = wa[i + 4], wa[i + 5], wa[i + 6], wa[i + 7]
-                    for j in range(n_out):
-                        acc[j] += (
-                            (h0 * np.float64(w0[j]) + h1 * np.float64(w1[j]))
-                            + (h2 * np.float64(w2[j]) + h3 * np.float64(w3[j]))
-                        ) + (
-                            (h4 * np.float64(w4[j]) + h5 * np.float64(w5[j]))
-                            + (h6 * np.float64(w6[j]) + h7 * np.float64(w7[j]))
-                        )
-                for i in range(n8, n_in):
-                    hi = h[i]
-                    wi = wa[i]
-                    for j in range(n_out):
-                        acc[j] += hi * np.float64(wi[j])
+                q = _L_HEAD + 4 * layer
+                w_off, n_in, n_out, b_off = layout[q], layout[q + 1], layout[q + 2], layout[q + 3]
+                wa = flat[w_off + a * n_in * n_out : w_off + (a + 1) * n_in * n_out]
+                dense32(h, n_in, wa.reshape((n_in, n_out)), flat[b_off + a * n_out :], acc)
                 if layer == n_layers - 1:
-                    for j in range(n_out):
+                    for j in range(n_o):
                         out[b, a, j] = acc[j]
                 elif relu:
                     for j in range(n_out):
-                        h[j] = acc[j] if acc[j] > 0.0 else 0.0
+                        h[j] = acc[j] if acc[j] > 0.0 else _F32(0.0)
                 else:
                     for j in range(n_out):
-                        h[j] = _tanh(acc[j])
-                n_in = n_out
+                        h[j] = tanh32(acc[j])
 
 
 class CompiledForward:
@@ -152,8 +187,8 @@ class CompiledForward:
             b = init.get(add.input[1])
             if w is None or b is None or w.ndim != 3 or b.shape != (w.shape[0], 1, w.shape[2]):
                 raise ValueError(f"not an exported DCAG MLP graph (layer weights at node {k})")
-            ws.append(np.ascontiguousarray(w, dtype=np.float32))
-            bs.append(np.ascontiguousarray(b[:, 0, :], dtype=np.float64))
+            ws.append(np.array(w, dtype=np.float32))  # writable: faster code
+            bs.append(np.array(b[:, 0, :], dtype=np.float32))
             k += 2
             if nodes[k].op_type in ("Tanh", "Relu"):
                 acts.append(nodes[k].op_type)
@@ -163,12 +198,27 @@ class CompiledForward:
         for prev, nxt in itertools.pairwise(ws):
             if prev.shape[2] != nxt.shape[1] or prev.shape[0] != nxt.shape[0]:
                 raise ValueError("not an exported DCAG MLP graph (layer shapes)")
+        #: the ONNX initializers: float32 ``(M, n_in, n_out)`` weights, ``(M, n_out)`` biases
         self.weights = tuple(ws)
         self.biases = tuple(bs)
         self.relu = acts[:1] == ["Relu"]
         self.n_uavs, self.n_features = ws[0].shape[0], ws[0].shape[1]
         self.n_outputs = ws[-1].shape[2]
-        self.width = max([self.n_features] + [w.shape[2] for w in ws])
+        # the kernel's copy (mlp_forward): the last layer padded with zero outputs to a
+        # multiple of 8, everything in one float32 array
+        pad = -self.n_outputs % 8
+        m = self.n_uavs
+        last_w = np.concatenate([ws[-1], np.zeros((m, ws[-1].shape[1], pad), np.float32)], 2)
+        last_b = np.concatenate([bs[-1], np.zeros((m, pad), np.float32)], 1)
+        kw, kb = (*ws[:-1], last_w), (*bs[:-1], last_b)
+        self.width = max([self.n_features] + [w.shape[2] for w in kw])
+        parts, layout, off = [], [len(kw), self.width, self.n_outputs, int(self.relu)], 0
+        for w, b in zip(kw, kb, strict=True):
+            layout += [off, w.shape[1], w.shape[2], off + w.size]
+            parts += [w.ravel(), b.ravel()]
+            off += w.size + b.size
+        self.flat = np.concatenate(parts).astype(np.float32)
+        self.layout = np.array(layout, dtype=np.int64)
         #: multiply-adds per feature row (one agent of one run)
         self.macs_per_row = sum(w.shape[1] * w.shape[2] for w in ws)
 
@@ -183,5 +233,5 @@ class CompiledForward:
             )
         if out is None:
             out = np.empty((x.shape[0], self.n_uavs, self.n_outputs), dtype=np.float32)
-        mlp_forward(x, self.weights, self.biases, self.relu, self.width, out)
+        mlp_forward(x, self.flat, self.layout, out)
         return out

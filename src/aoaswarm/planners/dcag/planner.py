@@ -44,6 +44,7 @@ from .features import check_view, full_view
 from .filter import _cis, safety_filter, safety_params
 from .policy import BUNDLED, DCAGPolicy, bundled_policy, check_impl
 from .protocol import PROTOCOLS, priority_filter
+from .protocol import _constants as _protocol_constants
 from .setpolicy import SetPolicy, bundled_set_path, load_policy
 
 
@@ -180,6 +181,7 @@ class DCAGPlanner(Planner):
         #: (B,) bool of the last decision: some agent had no candidate with a safe fallback
         self.last_unsafe: np.ndarray | None = None
         self._set_fallback = None
+        self._fused = None  # ._fused.FusedStep of the last (B, M)
 
     def __repr__(self) -> str:
         src = self._policy.source if self._policy is not None else f"bundled {self._kind}"
@@ -269,6 +271,14 @@ class DCAGPlanner(Planner):
         """Next headings ``(B, M)``; agent ``a`` uses ``view.local_*[:, a]`` only."""
         policy = self._ensure(view.n_uavs, context)
         lp, lh, le = check_view(*local_view(view))  # validated once for the whole step
+        step = self._fused_step(policy, view, context) if self.impl == "numba" else None
+        if step is not None:  # features, networks, filter and protocol in one call (._fused)
+            if self._commit is not None and self._commit.shape != step.shape:
+                self._commit = None
+            u, unsafe, direction = step(lp, lh, le, view.info, self._commit, view.active)
+            if self.safety:
+                self.last_unsafe, self._commit = unsafe, direction
+            return u
         active = None if view.active is None else np.asarray(view.active, dtype=bool)
         if isinstance(policy, SetPolicy):
             # agent a pools the UAVs it hears: the active ones other than itself
@@ -295,6 +305,34 @@ class DCAGPlanner(Planner):
         if active is not None:  # a lost UAV keeps its last heading (the engine freezes it)
             u = np.where(active, u, view.headings)
         return u
+
+    def _fused_step(self, policy, view, context):
+        """The :class:`._fused.FusedStep` of this decision, or ``None`` where the one-call
+        path does not apply: onnxruntime for this batch, wind (the outbound fallback), a
+        lost UAV."""
+        B = view.positions.shape[0]
+        key = (B, view.n_uavs, id(policy), getattr(policy, "forward", None), id(context))
+        if self._fused is None or self._fused[0] != key:
+            self._fused = (key, self._new_fused(policy, B, view.n_uavs, context))
+        step = self._fused[1]
+        if step is None or (view.active is not None and not view.active.all()):
+            return None
+        return step
+
+    def _new_fused(self, policy, B, M, context):
+        if not isinstance(policy, DCAGPolicy):
+            return None
+        cf = policy.compiled_for(B * M)
+        wind = getattr(context, "wind", None) is not None
+        if cf is None or (self.safety and wind and context.wind_prediction != "none"):
+            return None
+        from ._fused import FusedStep
+
+        grid = pprm = None
+        if self.safety:
+            grid, pprm = _protocol_constants(context)
+        dprm = policy._decide_params(self._sprm if self.safety else None)
+        return FusedStep(policy, cf, B, M, dprm, grid, pprm, self.protocol == "priority")
 
     def _fallback(self, u, lp, lh, le, view, context):
         """The priority protocol; each agent remembers its own committed orbit direction."""

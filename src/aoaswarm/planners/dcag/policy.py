@@ -10,7 +10,9 @@ headings::
 The features, the decoding (and, in :class:`~aoaswarm.planners.dcag.DCAGPlanner`, the safety
 filter) run as compiled kernels (:mod:`aoaswarm.planners.dcag._kernels`, ``impl="numba"``, the
 default) or as the numpy reference (``impl="numpy"``: :func:`~.features.encode_checked`,
-:func:`~.features.decode`); onnxruntime evaluates the networks either way.
+:func:`~.features.decode`). The networks run on the compiled forward pass of :mod:`.forward`
+for small batches and on onnxruntime for large ones (:attr:`DCAGPolicy.forward`; the same
+bits either way).
 
 The bundled models (``aoaswarm/models/dcag_m{M}.onnx``) are rebuilt by
 ``python -m aoaswarm.learning.bundle``.
@@ -118,10 +120,10 @@ class DCAGPolicy:
         self._dprm_plain = None
         self._dprm_safe = None  # (safety, packed parameters)
         self._local = threading.local()
-        #: network evaluation: "onnxruntime", "compiled" (the forward pass of :mod:`.forward`)
-        #: or "auto" (compiled for small batches, onnxruntime for large ones: faster, but a
-        #: run's outputs then depend on the batch size in the last float32 bits); default
-        #: :data:`.forward.DEFAULT_FORWARD`
+        #: network evaluation: "onnxruntime", "compiled" (the forward pass of :mod:`.forward`,
+        #: onnxruntime's batched outputs bit for bit) or "auto" (compiled up to
+        #: :data:`.forward.COMPILED_MAX_MACS` multiply-adds per call, onnxruntime above);
+        #: default :data:`.forward.DEFAULT_FORWARD`
         self.forward = _default_forward()
         self._model = model
         self._compiled = None
@@ -168,7 +170,7 @@ class DCAGPolicy:
                 f"`features` must have shape (B, {self.spec.n_uavs}, {self.spec.n_features}), "
                 f"got {x.shape}"
             )
-        return self._session.run([self._out], {self._in: x})[0].astype(np.float64)
+        return self._run(x).astype(np.float64)
 
     def decide(self, local_positions, local_headings, local_estimates, *, impl="numba"):
         """Next headings ``(B, M)`` in the turn limit; agent ``a`` reads ``local_*[:, a]`` only.
@@ -183,7 +185,8 @@ class DCAGPolicy:
 
         ``impl="numpy"``: the features are built in float32 directly and the raw float32
         outputs go to :func:`~.features.decode` (``cis_lh``: ``cis(lh)`` if already computed);
-        ``"numba"``: :meth:`decide_fast` without a safety filter.
+        ``"numba"``: :meth:`decide_fast` without a safety filter. Either way the networks run
+        as :attr:`forward` says.
         """
         if impl == "numba":
             return self.decide_fast(lp, lh, le)
@@ -191,7 +194,7 @@ class DCAGPolicy:
         f = encode_checked(self.spec, lp, lh, le, dtype=np.float32, cis_lh=cis_lh)
         m = self.spec.n_uavs
         current = lh.reshape(lh.shape[0], m * m)[:, :: m + 1]  # own headings (diagonal)
-        return decode(self.spec, self._session.run([self._out], {self._in: f})[0], current)
+        return decode(self.spec, self._run(f), current)
 
     def decide_fast(self, lp, lh, le, safety=None) -> np.ndarray:
         """Compiled-kernel decision for validated views (:mod:`._kernels`).
@@ -218,21 +221,27 @@ class DCAGPolicy:
 
     def _run(self, f) -> np.ndarray:
         """Raw float32 outputs for float32 features ``f`` by the chosen :attr:`forward`."""
-        if self.forward != "onnxruntime":
-            if self._compiled is None:
-                from .forward import CompiledForward
-
-                try:
-                    self._compiled = CompiledForward(self._model)
-                except ValueError:  # another graph: onnxruntime only
-                    self._compiled = False
-            cf = self._compiled
-            if cf and (
-                self.forward == "compiled"
-                or f.shape[0] * f.shape[1] * cf.macs_per_row <= _forward_max_macs()
-            ):
-                return cf(f)
+        cf = self.compiled_for(f.shape[0] * f.shape[1])
+        if cf is not None:
+            return cf(f)
         return self._session.run([self._out], {self._in: f})[0]
+
+    def compiled_for(self, rows: int):
+        """The :class:`.forward.CompiledForward` that :attr:`forward` picks for ``rows``
+        feature rows (runs x agents), or ``None`` for onnxruntime."""
+        if self.forward == "onnxruntime":
+            return None
+        if self._compiled is None:
+            from .forward import CompiledForward
+
+            try:
+                self._compiled = CompiledForward(self._model)
+            except ValueError:  # another graph: onnxruntime only
+                self._compiled = False
+        cf = self._compiled
+        if cf and (self.forward == "compiled" or rows * cf.macs_per_row <= _forward_max_macs()):
+            return cf
+        return None
 
     def warm_up(self, safety=None) -> None:
         """Load the kernels (compiled on the first use in an environment, then cached on

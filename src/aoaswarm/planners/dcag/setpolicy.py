@@ -24,7 +24,9 @@ The pooled code does not depend on the number or order of the neighbours, so one
 flies any ``M``, a swarm that lost a UAV, and an agent that hears only some of the others
 (``heard``; an agent that hears nobody decides from its own features, the pooled code zero).
 The ONNX graph takes ``own (A, 5)``, ``neighbours (A, K, 7)`` and ``mask (A, K)`` with both
-``A`` (agents x runs) and ``K`` (neighbour slots) dynamic; onnxruntime runs it, no torch.
+``A`` (agents x runs) and ``K`` (neighbour slots) dynamic; onnxruntime runs it, no torch,
+or (:attr:`SetPolicy.forward`) the compiled pass of :mod:`._set_forward` with the weights
+read from that graph.
 """
 
 from __future__ import annotations
@@ -49,6 +51,14 @@ N_OWN = 5
 N_NEIGHBOUR = 7
 #: swarm sizes a bundled size-independent model is checked for
 SIZES = tuple(range(2, 13))
+#: choices of :attr:`SetPolicy.forward`
+FORWARDS = ("onnxruntime", "compiled", "auto")
+#: what :class:`SetPolicy` uses by default: onnxruntime (the compiled pass differs from it by
+#: ~1e-5 in the last float32 bits, which can flip a near-tie; ``"compiled"`` alone gives
+#: batch-independent decisions, ``"auto"`` does not)
+DEFAULT_FORWARD = "onnxruntime"
+#: multiply-adds per call up to which ``forward="auto"`` takes the compiled pass
+COMPILED_MAX_MACS = 10**12
 
 
 @dataclass(frozen=True)
@@ -183,7 +193,8 @@ def read_set_metadata(props: dict, source) -> dict:
 
 
 class SetPolicy:
-    """An exported size-independent policy evaluated with onnxruntime (float32, CPU)."""
+    """An exported size-independent policy, evaluated with onnxruntime (float32, CPU) or
+    the compiled forward pass (:attr:`forward`)."""
 
     #: no fixed swarm size
     n_uavs = None
@@ -208,6 +219,50 @@ class SetPolicy:
         self.source = source
         self._off = self.spec.turn_offsets
         self._dprm = None  # (safety key, packed params of _kernels.decide)
+        self._model = model
+        self._compiled = None  # SetCompiledForward, False for a graph it refuses
+        self.forward = DEFAULT_FORWARD
+
+    @property
+    def forward(self) -> str:
+        """Network evaluation: ``"onnxruntime"`` (the reference), ``"compiled"`` (the
+        forward pass of :mod:`._set_forward`; onnxruntime if it refuses the graph) or
+        ``"auto"`` (compiled up to :data:`COMPILED_MAX_MACS` multiply-adds per call: a run's
+        logits then depend on its batch in the last float32 bits). Default
+        :data:`DEFAULT_FORWARD`."""
+        return self._forward
+
+    @forward.setter
+    def forward(self, value: str) -> None:
+        if value not in FORWARDS:
+            raise InputError(f"`forward` must be one of {FORWARDS}, got {value!r}")
+        self._forward = value
+
+    def compiled_forward(self):
+        """The :class:`~._set_forward.SetCompiledForward` of this model, or ``None`` where
+        it refuses the graph (built on first use)."""
+        if self._compiled is None:
+            from ._set_forward import SetCompiledForward
+
+            try:
+                self._compiled = SetCompiledForward(self._model)
+            except ValueError:  # another graph: onnxruntime only
+                self._compiled = False
+        return self._compiled or None
+
+    def network(self, own, nbr, mask) -> np.ndarray:
+        """Logits ``(B, M, n)`` float32 of ``own (B, M, 5)``, ``nbr (B, M, K, 7)``,
+        ``mask (B, M, K)`` float32 by the chosen :attr:`forward`."""
+        b, m, k = mask.shape
+        if self._forward != "onnxruntime":
+            cf = self.compiled_forward()
+            if cf is not None and (
+                self._forward == "compiled" or cf.macs(b * m, k) <= COMPILED_MAX_MACS
+            ):
+                return cf(own, nbr, mask)
+        n = b * m
+        out = self._ort(own.reshape(n, N_OWN), nbr.reshape(n, k, N_NEIGHBOUR), mask.reshape(n, k))
+        return out.reshape(b, m, -1)
 
     @classmethod
     def load(cls, path, *, threads: int = 1) -> SetPolicy:
@@ -229,7 +284,13 @@ class SetPolicy:
         return out
 
     def logits(self, own, nbr, mask) -> np.ndarray:
-        """Network outputs ``(A, n_headings)`` for rows ``(A, 5)``, ``(A, K, 7)``, ``(A, K)``."""
+        """Network outputs ``(A, n_headings)`` for rows ``(A, 5)``, ``(A, K, 7)``, ``(A, K)``
+        (by the chosen :attr:`forward`)."""
+        own, nbr, mask = (np.ascontiguousarray(v, dtype=np.float32) for v in (own, nbr, mask))
+        return self.network(own[None], nbr[None], mask[None])[0]
+
+    def _ort(self, own, nbr, mask) -> np.ndarray:
+        """onnxruntime's logits ``(A, n)`` of rows ``(A, 5)``, ``(A, K, 7)``, ``(A, K)``."""
         feeds = {
             "own": np.ascontiguousarray(own, dtype=np.float32),
             "neighbours": np.ascontiguousarray(nbr, dtype=np.float32),
@@ -243,14 +304,10 @@ class SetPolicy:
         return self.decide_checked(lp, lh, le, heard)
 
     def decide_checked(self, lp, lh, le, heard=None) -> np.ndarray:
-        b, m = lp.shape[:2]
+        m = lp.shape[1]
         own, nbr, mask = set_features(self.spec, lp, lh, le, heard, dtype=np.float32)
-        out = self.logits(
-            own.reshape(b * m, N_OWN),
-            nbr.reshape(b * m, m - 1, N_NEIGHBOUR),
-            mask.reshape(b * m, m - 1),
-        )
-        turn = self._off[np.argmax(out, axis=-1)].reshape(b, m)
+        out = self.network(own, nbr, mask)
+        turn = self._off[np.argmax(out, axis=-1)]
         idx = np.arange(m)
         return wrap_pi(lh[:, idx, idx] + turn)  # = the compiled decoding, bit for bit
 
@@ -270,8 +327,7 @@ class SetPolicy:
         use = heard is not None
         hd = np.ascontiguousarray(heard, dtype=bool) if use else np.ones((1, 1, 1), dtype=bool)
         set_features_into(lp, lh, le, hd, use, self._kprm, own, nbr, mask)
-        out = self.logits(own.reshape(b * m, N_OWN), nbr.reshape(b * m, m - 1, N_NEIGHBOUR),
-                          mask.reshape(b * m, m - 1)).reshape(b, m, -1)  # fmt: skip
+        out = self.network(own, nbr, mask)
         cs = np.empty((2, b, m, m))
         if safety is not None:
             K.cis_into(lh.reshape(-1), cs[0].reshape(-1), cs[1].reshape(-1))

@@ -70,13 +70,10 @@ def test_bundled_set_model_equals_onnxruntime_on_1e5_rows():
         ref.append(numpy_reference(cf, own, nbr, mask).reshape(-1, cf.n_outputs))
     got, ort, ref = np.concatenate(got), np.concatenate(ort).astype(np.float64), np.concatenate(ref)
     assert got.shape[0] >= 100_000 and np.isfinite(got).all()
-    scale = np.maximum(1.0, np.abs(ref))
-    # both float32: the compiled pass is no farther from the float64 forward than onnxruntime
-    # (measured: 9.2e-6 vs 1.5e-5 abs for outputs up to 18), and the two within the stated
-    # tolerance of each other (measured 1.05e-5 abs, 7.0e-6 relative)
-    d_ref, o_ref = np.abs(got - ref).max(), np.abs(ort - ref).max()
-    assert d_ref <= o_ref, (d_ref, o_ref)
-    assert np.max(np.abs(got - ort) / scale) <= SF.ORT_TOLERANCE
+    # onnxruntime's order of operations: the same float32 bits, hence the same distance to
+    # the float64 forward (measured 1.5e-5 abs, 9.1e-6 relative for outputs up to 18)
+    np.testing.assert_array_equal(got, ort)
+    assert np.max(np.abs(got - ref) / np.maximum(1.0, np.abs(ref))) <= 2e-5
     top2 = np.sort(ort, axis=-1)[:, -2:]
     clear = top2[:, 1] - top2[:, 0] > 1e-4
     assert clear.mean() > 0.99
@@ -126,7 +123,7 @@ def test_every_pooling_equals_onnxruntime_including_empty_masks_and_no_slots(poo
     for m in (2, 3, 5, 9):
         own, nbr, mask = random_rows(rng, 300, m, scale=2.0)
         got, ort = cf(own, nbr, mask), ort_logits(policy, own, nbr, mask)
-        np.testing.assert_allclose(got, ort, rtol=SF.ORT_TOLERANCE, atol=SF.ORT_TOLERANCE)
+        np.testing.assert_array_equal(got, ort)
         ref = numpy_reference(cf, own, nbr, mask)
         np.testing.assert_allclose(got, ref, rtol=1e-5, atol=1e-5)
     # agent 0 hears nobody: its pooled code is zero, so its logits are those of zero codes
@@ -137,13 +134,36 @@ def test_every_pooling_equals_onnxruntime_including_empty_masks_and_no_slots(poo
     got0 = cf(own1, np.zeros((300, 1, 0, 7), np.float32), np.zeros((300, 1, 0), np.float32))
     ort0 = policy._ort(own1[:, 0], np.zeros((300, 0, 7), np.float32), np.zeros((300, 0)))
     assert np.isnan(got0).all() == ("max" in pooling)
-    np.testing.assert_allclose(got0[:, 0], ort0, rtol=SF.ORT_TOLERANCE, atol=SF.ORT_TOLERANCE)
+    np.testing.assert_array_equal(got0[:, 0], ort0)  # nan where onnxruntime gives nan
     # fractional masks follow the graph's formulas too (the exporter's Mul / Div / Min)
     own, nbr, mask = random_rows(rng, 200, 4)
     mask = rng.random(mask.shape).astype(np.float32)
-    np.testing.assert_allclose(
-        cf(own, nbr, mask), ort_logits(policy, own, nbr, mask), rtol=1e-4, atol=1e-4
-    )
+    np.testing.assert_array_equal(cf(own, nbr, mask), ort_logits(policy, own, nbr, mask))
+    # single agents (onnxruntime's 1-row GEMM path) too
+    for b in range(5):
+        np.testing.assert_array_equal(
+            cf(own[b : b + 1, :1], nbr[b : b + 1, :1], mask[b : b + 1, :1])[0],
+            policy._ort(own[b, :1], nbr[b, :1], mask[b, :1]),
+        )
+
+
+def test_layers_up_to_256_inputs_are_exact_and_wider_ones_refused():
+    # MLAS sums rows of up to 256 inputs in one chain, longer ones in slices (another order)
+    rng = np.random.default_rng(6)
+    for encoder, head, ok in (((16, 125), (64,), True), ((16, 126), (64,), False)):
+        model = small_model("mean+max", encoder=encoder, head=head)  # head inputs 255 / 257
+        if not ok:
+            with pytest.raises(ValueError, match="257 inputs > 256"):
+                SF.SetCompiledForward(model)
+            pol = SetPolicy(model)
+            pol.forward = "compiled"
+            assert pol.compiled_forward() is None  # the policy keeps onnxruntime
+            continue
+        pol = SetPolicy(model)
+        own, nbr, mask = random_rows(rng, 200, 6)
+        np.testing.assert_array_equal(
+            pol.compiled_forward()(own, nbr, mask), ort_logits(pol, own, nbr, mask)
+        )
 
 
 def test_refuses_graphs_that_are_not_the_exported_set_graph():
@@ -250,11 +270,14 @@ def test_dense_layer_is_one_fma_chain_per_output(n_rows):
         SF.dense(src, n_rows, np.concatenate([w, b[None]]), False, out)
         out = out[:n_rows]
         src = src[:n_rows]
-        # the same chain in float32 numpy: b, then fma(x_i, w_ij, acc) for i = 0 .. n_in - 1;
-        # numpy has no fma, so compare with the float64 product rounded once per step
-        want = np.broadcast_to(b, (n_rows, n_out)).astype(np.float32)
+        # the same chain in float32 numpy: from 0, fma(x_i, w_ij, acc) for i = 0 .. n_in - 1,
+        # then + b_j (onnxruntime's MatMul, then Add); numpy has no fma: the float64 product
+        # is exact, its sum with acc rounded once to float64 and once to float32 (a double
+        # rounding that differs from the fma's single one about once in 2^29 steps)
+        want = np.zeros((n_rows, n_out), dtype=np.float32)
         for i in range(n_in):
             want = (want + src[:, i : i + 1].astype(np.float64) * w[i]).astype(np.float32)
+        want = want + b
         np.testing.assert_array_equal(out, want)
 
 
@@ -267,10 +290,11 @@ def _views(b, m, rng):
 
 def test_policy_forward_attribute_and_the_same_decisions():
     pol = SetPolicy.load(BUNDLED)
-    assert setpolicy.DEFAULT_FORWARD == "onnxruntime" and pol.forward == "onnxruntime"
+    assert setpolicy.DEFAULT_FORWARD == "compiled" and pol.forward == "compiled"
     with pytest.raises(InputError, match="`forward` must be one of"):
         pol.forward = "torch"
     ort = SetPolicy.load(BUNDLED)
+    ort.forward = "onnxruntime"
     rng = np.random.default_rng(3)
     for forward in ("compiled", "auto"):
         pol.forward = forward
@@ -292,12 +316,14 @@ def test_auto_takes_onnxruntime_above_the_threshold(monkeypatch):
     cf = pol.compiled_forward()
     assert cf.macs(12, 2) == 12 * (2 * cf.macs_per_slot + cf.macs_per_agent)
     monkeypatch.setattr(setpolicy, "COMPILED_MAX_MACS", cf.macs(4 * 3, 2))
+    calls = []
+    ort = pol._ort
+    monkeypatch.setattr(pol, "_ort", lambda *a: calls.append(a[0].shape) or ort(*a))
     own, nbr, mask = random_rows(np.random.default_rng(4), 5, 3)
     small, large = pol.network(own[:4], nbr[:4], mask[:4]), pol.network(own, nbr, mask)
-    want_c, want_o = cf(own, nbr, mask), ort_logits(pol, own, nbr, mask)
-    assert (want_c != want_o).any()  # the two passes are distinguishable
-    np.testing.assert_array_equal(small, want_c[:4])
-    np.testing.assert_array_equal(large, want_o)
+    assert calls == [(15, 5)]  # the 5-run call only
+    np.testing.assert_array_equal(small, cf(own[:4], nbr[:4], mask[:4]))
+    np.testing.assert_array_equal(large, cf(own, nbr, mask))
 
 
 @pytest.mark.slow
@@ -319,7 +345,7 @@ def test_closed_loop_100_runs_same_headings_compiled_or_onnxruntime(monkeypatch)
 
 
 @pytest.mark.slow
-def test_compiled_single_run_is_at_least_twice_as_fast_as_onnxruntime():
+def test_compiled_single_run_is_faster_than_onnxruntime_session_run():
     # one swarm of 8 (56 neighbour rows + 8 agent rows), the same process, interleaved rounds
     pol = SetPolicy.load(BUNDLED)
     cf = pol.compiled_forward()
@@ -340,4 +366,5 @@ def test_compiled_single_run_is_at_least_twice_as_fast_as_onnxruntime():
     for _ in range(3):
         c.append(best(lambda: cf(own, nbr, mask)))
         o.append(best(lambda: pol._ort(*flat)))
-    assert min(o) / min(c) >= 2.0, (min(o), min(c))
+    # measured 2.5x (20.7 vs 52 us, load 3); 1.8x leaves room for a loaded machine
+    assert min(o) / min(c) >= 1.8, (min(o), min(c))

@@ -18,21 +18,29 @@ encoder (``MatMul``, ``Add``, ``Tanh`` per layer) and :math:`\rho` the head (the
 slots at all (``K = 0``) the graph's ``ReduceMax`` of an empty axis is :math:`-\infty` and
 :math:`\hat h_a = -\infty \cdot 0` is nan, as onnxruntime gives; this kernel does the same.
 
-:func:`set_forward_into` evaluates that function in float32 like onnxruntime: every output
-is one chain of fused multiply-adds over the inputs in index order, starting from the bias,
-:math:`o_j = \mathrm{fma}(z_{n-1}, W_{n-1,j}, \dots \mathrm{fma}(z_0, W_{0j}, b_j))`. The
-chains run in register tiles of 4 rows x 16 outputs (LLVM IR intrinsics on ``<8 x float>``
-with ``llvm.fma.v8f32``: numba's own loop and SLP vectorizers leave the accumulators in
-memory or scalar; 42-45 vs ~13 GMAC/s for a 56 x 64 x 64 layer on this VM). A row's result
-does not depend on the tile it falls in, so a run's logits are bit-identical alone and
-inside any batch. ``tanh`` (:func:`tanh32`) is the rational approximation of Eigen and MLAS
-(onnxruntime's own), applied to the registers before the store. Weights are padded with zero
-columns to a multiple of 8 outputs, the bias stored as the weights' last row.
+:func:`set_forward_into` evaluates that function in float32 with onnxruntime's own order of
+operations, so that its logits equal onnxruntime's **bit for bit** (measured on 10^5 random
+agents of the bundled model, M = 2..12, random and fractional masks, agents that hear
+nobody, and on small models of every pooling; ``tests/planners/test_dcag_set_forward.py``):
 
-Agreement (``tests/planners/test_dcag_set_forward.py``, 10^5 random agents, M = 2..12,
-random masks with all-zero rows): see :class:`SetCompiledForward`. Compiled on first use
-and cached on disk (``cache=True``); everything the kernels call is in this module (numba's
-cache does not notice changes in another module).
+- ``MatMul`` then ``Add`` (MLAS's SGEMM): every output one chain of fused multiply-adds from
+  zero over the inputs in index order, :math:`o_j = \mathrm{fma}(z_{n-1}, W_{n-1,j}, \dots
+  \mathrm{fma}(z_0, W_{0j}, 0)) + b_j`. MLAS slices rows of more than :data:`MAX_INPUTS`
+  inputs in another order, so :class:`SetCompiledForward` refuses such layers;
+- ``Tanh``: MLAS's rational approximation (:func:`tanh32`, the constants of Eigen's
+  ``ptanh_float``), each step one fma;
+- ``ReduceSum`` over the slots (a 1-row MLAS GEMM with ones): :func:`_masked_sum`'s order;
+  ``Mul``, ``Sub``, ``Div``, ``Max``, ``Min`` one rounding each (no contraction).
+
+The chains run in register tiles of 4 rows x 16 outputs (LLVM IR intrinsics on ``<8 x
+float>`` with ``llvm.fma.v8f32``: numba's loop and SLP vectorizers leave the accumulators in
+memory or scalar; 42-45 vs ~13 GMAC/s for a 56 x 64 x 64 layer on this VM), ``tanh`` applied
+to the registers before the store. A row's result does not depend on the tile it falls in,
+so a run's logits are the same alone and inside any batch (as onnxruntime's are). Weights
+are padded with zero columns to a multiple of 8 outputs, the bias stored as their last row.
+
+Compiled on first use and cached on disk (``cache=True``); everything the kernels call is
+in this module (numba's cache does not notice changes in another module).
 """
 
 from __future__ import annotations
@@ -50,10 +58,10 @@ from ...errors import InputError
 POOL_CODES = {"mean": 0, "max": 1, "sum": 2, "mean+max": 3}
 #: the exporter's penalty of a masked slot in the max pooling
 MASK_NEG = 1.0e4
-#: stated agreement with onnxruntime: ``|compiled - onnxruntime| <= ORT_TOLERANCE max(1, |y|)``
-#: (measured on the bundled model, 10^5 random agents: 7.0e-6 relative, 1.05e-5 absolute for
-#: outputs up to 18; onnxruntime is itself 1.5e-5 from a float64 forward, this pass 9.2e-6)
-ORT_TOLERANCE = 2.0e-5
+#: longest input row of a layer that :class:`SetCompiledForward` accepts: onnxruntime's MLAS
+#: GEMM sums up to this many products in one chain (longer rows it slices, in an order not
+#: reproduced here; measured: 256 inputs bit for bit, 265 and 300 not)
+MAX_INPUTS = 256
 #: outputs per vector (AVX2 float32); weight columns are padded to a multiple of it
 LANES = 8
 
@@ -72,8 +80,9 @@ _B4, _B6 = _F(1.18534705686654e-04), _F(1.19825839466702e-06)
 
 @numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
 def tanh32(x):
-    r""":math:`\tanh x` in float32: :math:`x P(x^2)/Q(x^2)`, ``x`` clamped to [-9, 9]
-    (a few float32 ulp; nan for nan)."""
+    r""":math:`\tanh x` in float32: :math:`x P(x^2)/Q(x^2)`, ``x`` clamped to [-9, 9], each
+    polynomial step one fma (MLAS's ``MlasComputeTanh``, onnxruntime's ``Tanh``, bit for bit;
+    within 6e-7 relative of ``np.tanh``; nan for nan)."""
     x = min(max(x, -_TCLAMP), _TCLAMP)
     x2 = x * x
     p = ((((((_A13 * x2 + _A11) * x2 + _A9) * x2 + _A7) * x2 + _A5) * x2 + _A3) * x2 + _A1) * x
@@ -140,15 +149,13 @@ def _tile(n_rows: int, n_vec: int, act: bool):
             b_off = builder.add(builder.mul(a_nin, w_st), j0b)  # the bias row
             acc = []
             for _ in range(n_rows):
-                row = []
-                for q in range(n_vec):
-                    slot = cgutils.alloca_once(builder, _V8)
-                    bias = builder.load(
-                        at(wa.data, builder.add(b_off, const(32 * q)), _V8), align=4
-                    )
-                    builder.store(bias, slot)
-                    row.append(slot)
-                acc.append(row)
+                acc.append([cgutils.alloca_once(builder, _V8) for _ in range(n_vec)])
+                for slot in acc[-1]:
+                    builder.store(ir.Constant(_V8, [0.0] * LANES), slot)
+            bias = [
+                builder.load(at(wa.data, builder.add(b_off, const(32 * q)), _V8), align=4)
+                for q in range(n_vec)
+            ]
             src_off = [builder.mul(builder.add(a_r0, const(r)), s_st) for r in range(n_rows)]
             splat = ir.Constant(ir.VectorType(ir.IntType(32), LANES), [0] * LANES)
             undef = ir.Constant(_V8, ir.Undefined)
@@ -171,7 +178,7 @@ def _tile(n_rows: int, n_vec: int, act: bool):
                 row_off = builder.add(builder.mul(builder.add(a_r0, const(r)), d_st), j0b)
                 for q in range(n_vec):
                     p = at(d.data, builder.add(row_off, const(32 * q)), _V8)
-                    v = builder.load(acc[r][q])
+                    v = builder.fadd(builder.load(acc[r][q]), bias[q])
                     builder.store(_tanh_ir(builder, fma, v) if act else v, p, align=4)
             return context.get_dummy_value()
 
@@ -215,7 +222,62 @@ def dense(src, n_rows, wb, act, dst):
                 _t41(src, r, n_in, wb, j, dst)
 
 
-@numba.njit(cache=True, error_model="numpy", fastmath={"contract"})
+@numba.njit(cache=True, error_model="numpy")
+def _masked_sum(src, r0, k, e, ms, out, c):
+    r"""``out[c + j]`` :math:`= \sum_s h_{r_0+s, j} m_s` for ``j < e`` in onnxruntime's order
+    (its ``ReduceSum`` over the slots is a 1-row MLAS GEMM with ones): blocks of 4 slots
+    summed in order, the blocks added in order, then a pair and a single for the rest, e.g.
+    ``K = 7``: :math:`(((p_0 + p_1) + p_2) + p_3) + (p_4 + p_5)) + p_6`, :math:`p_s = h_s m_s`
+    (measured bit for bit against onnxruntime for K = 1..11); 0 for ``K = 0``."""
+    if k == 0:
+        for j in range(e):
+            out[c + j] = _ZERO
+    s = 0
+    while s + 4 <= k:
+        m0, m1, m2, m3 = ms[s], ms[s + 1], ms[s + 2], ms[s + 3]
+        h0, h1, h2, h3 = src[r0 + s], src[r0 + s + 1], src[r0 + s + 2], src[r0 + s + 3]
+        if s == 0:
+            for j in range(e):
+                out[c + j] = ((h0[j] * m0 + h1[j] * m1) + h2[j] * m2) + h3[j] * m3
+        else:
+            for j in range(e):
+                out[c + j] += ((h0[j] * m0 + h1[j] * m1) + h2[j] * m2) + h3[j] * m3
+        s += 4
+    if k - s >= 2:
+        m0, m1 = ms[s], ms[s + 1]
+        h0, h1 = src[r0 + s], src[r0 + s + 1]
+        if s == 0:
+            for j in range(e):
+                out[c + j] = h0[j] * m0 + h1[j] * m1
+        else:
+            for j in range(e):
+                out[c + j] += h0[j] * m0 + h1[j] * m1
+        s += 2
+    if k - s == 1:
+        m0, h0 = ms[s], src[r0 + s]
+        if s == 0:
+            for j in range(e):
+                out[c + j] = h0[j] * m0
+        else:
+            for j in range(e):
+                out[c + j] += h0[j] * m0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _masked_max(src, r0, k, e, ms, out, c):
+    r"""``out[c + j]`` :math:`= \max_s (h_{r_0+s, j} + 10^4 (m_s - 1))` (``-inf`` for
+    ``K = 0``)."""
+    for j in range(e):
+        out[c + j] = -np.inf
+    for s in range(k):
+        pen = (ms[s] - _ONE) * _NEG
+        h = src[r0 + s]
+        for j in range(e):
+            v = h[j] + pen
+            out[c + j] = v if v > out[c + j] else out[c + j]
+
+
+@numba.njit(cache=True, error_model="numpy")
 def set_forward_runs(own, nbr, mask, enc, head, pool, s0, s1, x0, x1, out):
     """Logits ``out (G, M, n)`` of ``G`` runs: ``own (G, M, 5)``, ``nbr (G, M, K, 7)``,
     ``mask (G, M, K)`` float32.
@@ -251,18 +313,18 @@ def set_forward_runs(own, nbr, mask, enc, head, pool, s0, s1, x0, x1, out):
             for s in range(k):
                 cnt += mask[b, a, s]
             den, anyh = max(cnt, _ONE), min(cnt, _ONE)
-            for j in range(e):  # the masked sum, mean, penalized max of code j over the slots
-                acc, top = _ZERO, -np.inf
-                for s in range(k):
-                    v, ms = src[r0 + s, j], mask[b, a, s]
-                    acc += v * ms
-                    top = max(top, v + (ms - _ONE) * _NEG)
-                if pool == 0 or pool == 3:
-                    x0[row, n_own + j] = acc / den
-                elif pool == 2:
-                    x0[row, n_own + j] = acc
-                if pool == 1 or pool == 3:
-                    x0[row, n_own + (e if pool == 3 else 0) + j] = top * anyh
+            xa, ms = x0[row], mask[b, a]
+            c = n_own
+            if pool != 1:  # the masked sum, then the mean
+                _masked_sum(src, r0, k, e, ms, xa, c)
+                if pool != 2:
+                    for j in range(e):
+                        xa[c + j] = xa[c + j] / den
+                c += e
+            if pool == 1 or pool == 3:  # the penalized max, zero for an agent hearing nobody
+                _masked_max(src, r0, k, e, ms, xa, c)
+                for j in range(e):
+                    xa[c + j] = xa[c + j] * anyh
     src, dst = x0, x1
     n_head = len(head)
     for layer in range(n_head):
@@ -386,9 +448,9 @@ class SetCompiledForward:
 
     Notes
     -----
-    Agreement with onnxruntime on the bundled model (10^5 random agents, M = 2..12, random
-    masks incl. agents that hear nobody; ``tests/planners/test_dcag_set_forward.py``): see
-    :data:`ORT_TOLERANCE`; both are float32, this pass no farther from a float64 forward.
+    The logits equal onnxruntime's bit for bit (module docstring); both are float32, up to
+    1.5e-5 x max(1, |y|) from a float64 forward of the same weights (bundled model, outputs
+    up to 18).
     """
 
     def __init__(self, model: bytes):
@@ -454,6 +516,11 @@ class SetCompiledForward:
             w, b = init.get(f"{prefix}W{i}"), init.get(f"{prefix}b{i}")
             if w is None or b is None or w.ndim != 2 or b.shape != (w.shape[1],):
                 raise ValueError(f"not an exported DCAG set graph ({prefix} layer {i})")
+            if w.shape[0] > MAX_INPUTS:
+                raise ValueError(
+                    f"not an exported DCAG set graph this pass reproduces ({prefix} layer {i}: "
+                    f"{w.shape[0]} inputs > {MAX_INPUTS})"
+                )
             if out and out[-1][0].shape[1] != w.shape[0]:
                 raise ValueError(f"not an exported DCAG set graph ({prefix} layer {i} shape)")
             out.append((np.asarray(w, dtype=np.float32), np.asarray(b, dtype=np.float32)))

@@ -53,10 +53,10 @@ N_NEIGHBOUR = 7
 SIZES = tuple(range(2, 13))
 #: choices of :attr:`SetPolicy.forward`
 FORWARDS = ("onnxruntime", "compiled", "auto")
-#: what :class:`SetPolicy` uses by default: onnxruntime (the compiled pass differs from it by
-#: ~1e-5 in the last float32 bits, which can flip a near-tie; ``"compiled"`` alone gives
-#: batch-independent decisions, ``"auto"`` does not)
-DEFAULT_FORWARD = "onnxruntime"
+#: what :class:`SetPolicy` uses by default: the compiled pass, whose logits equal
+#: onnxruntime's bit for bit (:mod:`._set_forward`), so the decisions are the same and do not
+#: depend on how many runs share a batch; onnxruntime stays the reference
+DEFAULT_FORWARD = "compiled"
 #: multiply-adds per call up to which ``forward="auto"`` takes the compiled pass
 COMPILED_MAX_MACS = 10**12
 
@@ -227,9 +227,8 @@ class SetPolicy:
     def forward(self) -> str:
         """Network evaluation: ``"onnxruntime"`` (the reference), ``"compiled"`` (the
         forward pass of :mod:`._set_forward`; onnxruntime if it refuses the graph) or
-        ``"auto"`` (compiled up to :data:`COMPILED_MAX_MACS` multiply-adds per call: a run's
-        logits then depend on its batch in the last float32 bits). Default
-        :data:`DEFAULT_FORWARD`."""
+        ``"auto"`` (compiled up to :data:`COMPILED_MAX_MACS` multiply-adds per call, then
+        onnxruntime; the same logits either way). Default :data:`DEFAULT_FORWARD`."""
         return self._forward
 
     @forward.setter

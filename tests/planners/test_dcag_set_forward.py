@@ -368,3 +368,14 @@ def test_compiled_single_run_is_faster_than_onnxruntime_session_run():
         o.append(best(lambda: pol._ort(*flat)))
     # measured 2.5x (20.7 vs 52 us, load 3); 1.8x leaves room for a loaded machine
     assert min(o) / min(c) >= 1.8, (min(o), min(c))
+
+
+def test_setbench_rows_are_measured_on_equal_outputs():
+    from aoaswarm.learning.setbench import bench_set_forward, main
+
+    rows = bench_set_forward(sizes=(3,), batches=(1, 5), rounds=2, macs_per_round=1e5)
+    assert [(r["n_uavs"], r["batch"]) for r in rows] == [(3, 1), (3, 5)]
+    for r in rows:
+        assert r["equal"] and r["ort_s"] > 0 and r["compiled_s"] > 0
+        assert r["ratio"] == pytest.approx(r["ort_s"] / r["compiled_s"])
+    assert main(["--sizes", "2", "--batches", "1", "--rounds", "1"]) == 0

@@ -99,3 +99,17 @@ def test_other_filters_and_noise_take_the_numpy_path(monkeypatch):
 def test_impl_is_checked():
     with pytest.raises(ValueError, match="impl"):
         EKF(impl="fast")
+
+
+def test_update_input_checks_only_look_at_masked_in_entries():
+    f = EKF()
+    st = f.initialize(np.zeros(2), np.eye(2) * 1e6)
+    s = np.array([(-9600.0, -5000.0), (-10000.0, -5000.0)])
+    m = np.array([[True, False]])
+    ok = f.update(st, s, [[0.5, np.nan]], NOISE, samples=50, mask=m, scatter=[[1e-3, -1.0]])
+    assert np.all(np.isfinite(ok.x))
+    with pytest.raises(ValueError, match="bearings"):
+        f.update(st, s, [[np.nan, 0.5]], NOISE, samples=50, mask=m)
+    for bad in (-1e-3, np.nan, np.inf):
+        with pytest.raises(ValueError, match="scatter"):
+            f.update(st, s, [[0.5, 0.5]], NOISE, samples=50, mask=m, scatter=[[bad, 1e-3]])

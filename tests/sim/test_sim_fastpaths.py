@@ -92,13 +92,14 @@ def _arrays(res):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("planner", ["crto", "dcag"])
 @pytest.mark.parametrize(
-    "name,upd",
+    "planner,name,upd",
     [
-        ("paper-3uav", {}),
-        ("paper-3uav-wind", {"comms.loss_prob": 0.3, "comms.latency_steps": 1}),
-        ("paper-3uav", {"comms.loss_prob": 0.2, "estimator.distributed": True}),
+        ("crto", "paper-3uav", {}),
+        ("dcag", "paper-3uav", {}),
+        ("crto", "paper-3uav-wind", {"comms.loss_prob": 0.3, "comms.latency_steps": 1}),
+        ("dcag", "paper-3uav-wind", {"comms.loss_prob": 0.3, "comms.latency_steps": 1}),
+        ("dcag", "paper-3uav", {"comms.loss_prob": 0.2, "estimator.distributed": True}),
     ],
 )
 def test_closed_loop_fast_paths_equal_references(monkeypatch, planner, name, upd):

@@ -37,6 +37,7 @@ I, \Delta t\, I]]` (q in m^2/s^3), as Stone Soup's ``ConstantVelocity``.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from functools import partial
 
@@ -352,6 +353,7 @@ def _compiled_scatter(xt, Pt, s, log_s, m_s, noise, c_mean, r_log, flt):
         kern.scatter_post(xt, Pt, s, log_s, m_s, j, np.log(var), prm, c_mean, r_log)
 
 
+@functools.lru_cache(maxsize=64)
 def _log_chi2_moments(k: int) -> tuple[float, float]:
     r"""Mean and variance of :math:`\log\chi^2_k`: :math:`\psi(k/2) + \log 2` and
     :math:`\psi'(k/2)`."""
@@ -369,7 +371,7 @@ def _check_scatter(scatter, m):
     if a.ndim != 2 or a.shape[1] != M or a.shape[0] not in (1, B):
         raise InputError(f"`scatter` must have shape ({B}, {M}) or ({M},), got {a.shape}")
     a = np.broadcast_to(a, (B, M))
-    if not np.all(np.isfinite(a[m])) or np.any(a[m] < 0):
+    if not np.all(~m | (np.isfinite(a) & (a >= 0))):  # finite and >= 0 where m
         raise InputError("`scatter` must be finite and non-negative where `mask` is True")
     use = m & (a > 0)
     return np.log(np.where(use, a, 1.0)), use
@@ -399,7 +401,7 @@ def _check_measurements(sensors, bearings, mask, B):
         if m.ndim != 2 or m.shape[1] != M or m.shape[0] not in (1, B):
             raise InputError(f"`mask` must have shape ({B}, {M}), got {m.shape}")
         m = np.broadcast_to(m, (B, M))
-    if not np.all(np.isfinite(z[m])):
+    if not np.all(np.isfinite(z) | ~m):
         raise InputError("`bearings` contains NaN or inf where `mask` is True")
     z = np.where(m, z, 0.0)
     return np.broadcast_to(s, (B, M, 2)), z, m

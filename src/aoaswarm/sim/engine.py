@@ -296,16 +296,24 @@ class _Loop:
             got, a_pos, a_z = arrived.delivered, arrived.positions, arrived.bearings
             a_q = arrived.scatter
         # receiver a's bearing set: its own (current) and the others' that arrived
-        s_all = np.where(eye[None, :, :, None], pos[:, None], a_pos[:, None])
-        z_all = np.where(eye[None], mean[:, None], a_z[:, None])
-        q_all = None if scatter is None else np.where(eye[None], scatter[:, None], a_q[:, None])
+        if self.distributed or t == 0 or self.impl == "numpy":
+            s_all = np.where(eye[None, :, :, None], pos[:, None], a_pos[:, None])
+            z_all = np.where(eye[None], mean[:, None], a_z[:, None])
+            q_all = None if scatter is None else np.where(eye[None], scatter[:, None], a_q[:, None])
         if self.distributed:
             s_est, z_est = s_all.reshape(B * M, M, 2), z_all.reshape(B * M, M)
             m_est = got.reshape(B * M, M)
             q_est = None if q_all is None else q_all.reshape(B * M, M)
-        else:
+        elif t == 0 or self.impl == "numpy":
             s_est, z_est, m_est = s_all[:, lead], z_all[:, lead], got[:, lead]
             q_est = None if q_all is None else q_all[:, lead]
+        else:  # the fusion node's row alone: the same values as s_all[:, lead], ... (t > 0,
+            # where the estimators only select and add them; t = 0 keeps the strided views
+            # the start's transcendental functions have always seen)
+            own = eye[lead]
+            s_est = np.where(own[None, :, None], pos, a_pos)
+            z_est, m_est = np.where(own[None], mean, a_z), got[:, lead]
+            q_est = None if scatter is None else np.where(own[None], scatter, a_q)
         return _Shared(
             s_est,
             z_est,

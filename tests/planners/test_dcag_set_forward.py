@@ -10,6 +10,7 @@ import pytest
 from aoaswarm.errors import InputError
 from aoaswarm.planners.dcag import DCAGPlanner, setpolicy
 from aoaswarm.planners.dcag import _set_forward as SF
+from aoaswarm.planners.dcag import _tiles as T
 from aoaswarm.planners.dcag.features import check_view, full_view
 from aoaswarm.planners.dcag.setpolicy import SetPolicy, SetPolicySpec, bundled_set_path
 from aoaswarm.sim import preset, run_simulation
@@ -243,7 +244,7 @@ def test_tanh32_and_its_vector_form():
     x = np.concatenate(
         [np.linspace(-12.0, 12.0, 200_001), [0.0, -0.0, 1e-30, -1e-30, 9.0, -9.0, 50.0]]
     ).astype(np.float32)
-    scalar = np.array([SF.tanh32(v) for v in x[::97]], dtype=np.float32)
+    scalar = np.array([T.tanh32(v) for v in x[::97]], dtype=np.float32)
     np.testing.assert_allclose(scalar, np.tanh(x[::97].astype(np.float64)), rtol=6e-7, atol=3e-7)
     # the register tiles apply the same operations: an identity layer gives tanh32 bit for bit
     n = 16
@@ -251,11 +252,11 @@ def test_tanh32_and_its_vector_form():
     rows.ravel()[: x.size] = x
     out = np.empty_like(rows)
     identity = np.concatenate([np.eye(n), np.zeros((1, n))]).astype(np.float32)
-    SF.dense(rows, rows.shape[0], identity, True, out)
+    T.dense(rows, rows.shape[0], identity, True, out)
     vec = out.ravel()[: x.size]
     np.testing.assert_allclose(vec, np.tanh(x.astype(np.float64)), rtol=6e-7, atol=3e-7)
     np.testing.assert_array_equal(vec[::97], scalar)
-    assert np.isnan(SF.tanh32(np.float32(np.nan)))
+    assert np.isnan(T.tanh32(np.float32(np.nan)))
 
 
 @pytest.mark.parametrize("n_rows", [1, 2, 3, 4, 5, 7, 9])
@@ -267,7 +268,7 @@ def test_dense_layer_is_one_fma_chain_per_output(n_rows):
         w = rng.normal(size=(n_in, n_out)).astype(np.float32)
         b = rng.normal(size=n_out).astype(np.float32)
         out = np.full((pad, n_out), np.nan, dtype=np.float32)
-        SF.dense(src, n_rows, np.concatenate([w, b[None]]), False, out)
+        T.dense(src, n_rows, np.concatenate([w, b[None]]), False, out)
         out = out[:n_rows]
         src = src[:n_rows]
         # the same chain in float32 numpy: from 0, fma(x_i, w_ij, acc) for i = 0 .. n_in - 1,
@@ -322,6 +323,11 @@ def test_auto_takes_onnxruntime_above_the_threshold(monkeypatch):
     own, nbr, mask = random_rows(np.random.default_rng(4), 5, 3)
     small, large = pol.network(own[:4], nbr[:4], mask[:4]), pol.network(own, nbr, mask)
     assert calls == [(15, 5)]  # the 5-run call only
+    assert pol.compiled_for(12, 2) is cf and pol.compiled_for(15, 2) is None
+    pol.forward = "compiled"
+    assert pol.compiled_for(10**9, 11) is cf
+    pol.forward = "onnxruntime"
+    assert pol.compiled_for(1, 1) is None
     np.testing.assert_array_equal(small, cf(own[:4], nbr[:4], mask[:4]))
     np.testing.assert_array_equal(large, cf(own, nbr, mask))
 

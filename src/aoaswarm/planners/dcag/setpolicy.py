@@ -57,8 +57,10 @@ FORWARDS = ("onnxruntime", "compiled", "auto")
 #: onnxruntime's bit for bit (:mod:`._set_forward`), so the decisions are the same and do not
 #: depend on how many runs share a batch; onnxruntime stays the reference
 DEFAULT_FORWARD = "compiled"
-#: multiply-adds per call up to which ``forward="auto"`` takes the compiled pass
-COMPILED_MAX_MACS = 10**12
+#: multiply-adds per call up to which ``forward="auto"`` takes the compiled pass: unbounded,
+#: the compiled pass was faster than onnxruntime at every measured batch (1.16-4.7x, up to
+#: 4096 runs x M = 8, 1.5e9 multiply-adds; BENCHMARKS.md, dcag)
+COMPILED_MAX_MACS = 10**15
 
 
 @dataclass(frozen=True)
@@ -249,16 +251,26 @@ class SetPolicy:
                 self._compiled = False
         return self._compiled or None
 
+    def compiled_for(self, rows: int, slots: int):
+        """The :class:`~._set_forward.SetCompiledForward` that :attr:`forward` picks for
+        ``rows`` agents (runs x agents) with ``slots`` neighbour slots, or ``None`` for
+        onnxruntime."""
+        if self._forward == "onnxruntime":
+            return None
+        cf = self.compiled_forward()
+        if cf is not None and (
+            self._forward == "compiled" or cf.macs(rows, slots) <= COMPILED_MAX_MACS
+        ):
+            return cf
+        return None
+
     def network(self, own, nbr, mask) -> np.ndarray:
         """Logits ``(B, M, n)`` float32 of ``own (B, M, 5)``, ``nbr (B, M, K, 7)``,
         ``mask (B, M, K)`` float32 by the chosen :attr:`forward`."""
         b, m, k = mask.shape
-        if self._forward != "onnxruntime":
-            cf = self.compiled_forward()
-            if cf is not None and (
-                self._forward == "compiled" or cf.macs(b * m, k) <= COMPILED_MAX_MACS
-            ):
-                return cf(own, nbr, mask)
+        cf = self.compiled_for(b * m, k)
+        if cf is not None:
+            return cf(own, nbr, mask)
         n = b * m
         out = self._ort(own.reshape(n, N_OWN), nbr.reshape(n, k, N_NEIGHBOUR), mask.reshape(n, k))
         return out.reshape(b, m, -1)

@@ -21,9 +21,12 @@ where some agent has no safe candidate are flagged in :attr:`DCAGPlanner.last_un
 **Implementations.** :func:`~.filter.safety_filter` (numpy) is the reference; by default
 (``impl="numba"``) the planner runs the features, the decoding and this filter as compiled
 kernels (:mod:`._kernels`, with :func:`~.filter.safety_params`), which take the same decisions
-3-4x faster for one run and ~1.5x batched; onnxruntime evaluates the networks in both. The
-protocol in calm air is compiled too (:mod:`._protocol_kernel`, the same decisions as the
-numpy :func:`~.protocol.priority_filter`); in wind it runs on numpy.
+3-4x faster for one run and ~1.5x batched. The networks run on the compiled forward pass
+(:mod:`.forward`, onnxruntime's bits) for small batches and on onnxruntime for large ones.
+The protocol in calm air is compiled too (:mod:`._protocol_kernel`, the same decisions as the
+numpy :func:`~.protocol.priority_filter`); in wind it runs on numpy. In calm air without a
+lost UAV, a fixed-size policy's whole decision (features, networks, decoding and filter,
+protocol) is one compiled call (:mod:`._fused`: the same bits as the calls one by one).
 """
 
 from __future__ import annotations

@@ -90,6 +90,26 @@ def test_fused_step_equals_the_step_by_step_path(m, kind, options):
         assert changed > 0
 
 
+@pytest.mark.parametrize(("m", "options"), [(2, {}), (3, {}), (8, {}), (12, {}),
+                                            (5, {"safety": False})])  # fmt: skip
+def test_fused_set_model_equals_the_step_by_step_path(m, options):
+    # the default model (size-independent): features, compiled set network, decoding and
+    # filter, protocol in one call against SetPolicy.decide_fast + the protocol wrapper
+    ctx = default_context()
+    fused, steps = _pair("set", **options)
+    rng = np.random.default_rng(m)
+    for B in (1, 9):
+        fused.reset(batch=B, n_uavs=m, context=ctx)
+        steps.reset(batch=B, n_uavs=m, context=ctx)
+        for k in range(6):
+            view = _close_swarm(B, m, rng) if k % 2 else _state(B, m, rng)
+            np.testing.assert_array_equal(fused.plan(view, ctx, rng), steps.plan(view, ctx, rng))
+            assert fused._fused[1] is not None and steps._fused[1] is None
+            if options.get("safety", True):
+                np.testing.assert_array_equal(fused.last_unsafe, steps.last_unsafe)
+                np.testing.assert_array_equal(fused._commit, steps._commit)
+
+
 def test_fused_path_is_the_default_and_is_left_where_it_does_not_apply():
     ctx = default_context()
     planner = DCAGPlanner("improved")
@@ -131,10 +151,10 @@ def test_fused_path_takes_readonly_views_and_names_a_bad_field():
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("m", [2, 3])
-def test_closed_loop_identical_with_and_without_the_fused_call(m):
+@pytest.mark.parametrize(("m", "model"), [(2, "improved"), (3, "improved"), (3, None)])
+def test_closed_loop_identical_with_and_without_the_fused_call(m, model):
     scenario = preset(f"paper-{m}uav").with_updates(runs=20, steps=200)  # compiled: < 5e5 MACs
-    fused, steps = _pair(DCAGPolicy.load(bundled_model_path(m)))
+    fused, steps = _pair(model if model is None else DCAGPolicy.load(bundled_model_path(m)))
     a = run_simulation(scenario, planner=fused, seed=3)
     b = run_simulation(scenario, planner=steps, seed=3)
     assert fused._fused[1] is not None

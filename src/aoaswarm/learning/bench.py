@@ -133,6 +133,37 @@ def _numpy_forward(policy: DCAGPolicy, view: SwarmView):
     return run
 
 
+def _numpy_set_forward(policy, m: int):
+    """A bare numpy float32 forward pass of the size-independent network for the ``m``
+    agents of one run, every other UAV heard (features made once, outside the timing): the
+    encoder on the ``m (m - 1)`` neighbour rows, the pooling, the head on the ``m`` rows."""
+    cf = policy.compiled_forward()
+    rng = np.random.default_rng(0)
+    own = rng.normal(size=(m, cf.n_own)).astype(np.float32)
+    nbr = rng.normal(size=(m, m - 1, cf.n_neighbour)).astype(np.float32)
+    enc = [(wb[:-1].copy(), wb[-1].copy()) for wb in cf.enc]
+    head = [(wb[:-1].copy(), wb[-1].copy()) for wb in cf.head]
+    pool = policy.spec.pooling
+
+    def run():
+        z = nbr
+        for w, b in enc:
+            z = np.tanh(z @ w + b)
+        parts = [own]
+        if pool in ("mean", "mean+max"):
+            parts.append(z.mean(axis=1))
+        if pool in ("max", "mean+max"):
+            parts.append(z.max(axis=1))
+        if pool == "sum":
+            parts.append(z.sum(axis=1))
+        x = np.concatenate(parts, axis=1)
+        for w, b in head[:-1]:
+            x = np.tanh(x @ w + b)
+        return x @ head[-1][0] + head[-1][1]
+
+    return run
+
+
 def _policy_for(m: int, context, tmp: Path) -> tuple[DCAGPolicy, str]:
     path = bundled_model_path(m)
     if path is not None:

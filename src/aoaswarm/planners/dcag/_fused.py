@@ -29,10 +29,13 @@ import numpy as np
 from ...errors import InputError
 from ._kernels import cis_into, decide, encode_improved, encode_paper
 from ._protocol_kernel import priority_orbit
+from ._set_forward import set_forward_into
+from ._set_kernel import set_features_into
 from .forward import mlp_forward
 
-#: ``lay`` of :func:`fixed_decision`: flags, then (offset, length) of each packed parameter
-_PAPER, _PROTOCOL, _PRIORITY, _FPRM, _DPRM, _GRID, _PPRM, _EPS = 0, 1, 2, 3, 5, 7, 9, 11
+#: ``lay`` of the kernels: flags, then (offset, length) of each packed parameter, then the
+#: number of network outputs
+_PAPER, _PROTOCOL, _PRIORITY, _FPRM, _DPRM, _GRID, _PPRM, _EPS, _NOUT = 0, 1, 2, 3, 5, 7, 9, 11, 12
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -51,7 +54,6 @@ def fixed_decision(lp, lh, le, info, has_info, committed, has_commit, active, fl
     """
     b_n, m = lp.shape[0], lp.shape[1]
     fprm = prm[lay[_FPRM] : lay[_FPRM] + lay[_FPRM + 1]]
-    dprm = prm[lay[_DPRM] : lay[_DPRM] + lay[_DPRM + 1]]
     feats = np.empty((b_n, m, layout[5]), dtype=np.float32)  # layer 0: n_in
     cs = np.empty((2, b_n, m, m))
     nn_out = np.empty((b_n, m, layout[2]), dtype=np.float32)
@@ -61,6 +63,41 @@ def fixed_decision(lp, lh, le, info, has_info, committed, has_commit, active, fl
     else:
         encode_improved(lp, lh, le, fprm, feats, cs)
     mlp_forward(feats, flat, layout, nn_out)
+    _decide_and_protocol(nn_out, lp, lh, le, cs, info, has_info, committed, has_commit, active,
+                         prm, lay, out_u, out_unsafe, out_dir)  # fmt: skip
+
+
+@numba.njit(cache=True, error_model="numpy")
+def set_decision(lp, lh, le, info, has_info, committed, has_commit, active, enc, head, pool,
+                 width, prm, lay, out_u, out_unsafe, out_dir):  # fmt: skip
+    """:func:`fixed_decision` for the size-independent model: its features
+    (:func:`._set_kernel.set_features_into`, every other UAV heard), its network
+    (:func:`._set_forward.set_forward_into` with ``enc``, ``head``, ``pool``, ``width`` of
+    :class:`._set_forward.SetCompiledForward`), then the same decoding, filter and protocol."""
+    b_n, m = lp.shape[0], lp.shape[1]
+    k = max(m - 1, 0)
+    f32 = np.float32
+    own = np.empty((b_n, m, 5), dtype=f32)
+    nbr = np.empty((b_n, m, k, 7), dtype=f32)
+    mask = np.empty((b_n, m, k), dtype=f32)
+    fprm = prm[lay[_FPRM] : lay[_FPRM] + lay[_FPRM + 1]]
+    set_features_into(lp, lh, le, np.ones((1, 1, 1), dtype=np.bool_), False, fprm, own, nbr,
+                      mask)  # fmt: skip
+    logits = np.empty((b_n, m, lay[_NOUT]), dtype=f32)
+    set_forward_into(own, nbr, mask, enc, head, pool, width, logits)
+    cs = np.empty((2, b_n, m, m))
+    cis_into(lh.reshape(-1), cs[0].reshape(-1), cs[1].reshape(-1))
+    _decide_and_protocol(logits, lp, lh, le, cs, info, has_info, committed, has_commit, active,
+                         prm, lay, out_u, out_unsafe, out_dir)  # fmt: skip
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _decide_and_protocol(nn_out, lp, lh, le, cs, info, has_info, committed, has_commit, active,
+                         prm, lay, out_u, out_unsafe, out_dir):  # fmt: skip
+    """Decoding and one-step filter (:func:`._kernels.decide`), then (flagged) the priority
+    protocol from each agent's own position, heading and estimate (its view's diagonal)."""
+    b_n, m = lp.shape[0], lp.shape[1]
+    dprm = prm[lay[_DPRM] : lay[_DPRM] + lay[_DPRM + 1]]
     if not lay[_PROTOCOL]:
         decide(nn_out, lp, lh, le, cs, dprm, out_u)
         return
@@ -86,15 +123,16 @@ _ZERO22 = np.zeros((1, 2, 2))
 
 
 class FusedStep:
-    """:func:`fixed_decision` for one ``(B, M)``, policy, forward pass and context, with
+    """One of the kernels above for one ``(B, M)``, policy, forward pass and context, with
     every constant packed once, so that a decision costs one call.
 
     Parameters
     ----------
-    policy : DCAGPolicy
-        The fixed-size policy.
-    compiled : CompiledForward
-        Its compiled forward pass (:meth:`DCAGPolicy.compiled_for`).
+    policy : DCAGPolicy or SetPolicy
+        The policy: :func:`fixed_decision` for a fixed-size one, :func:`set_decision` for
+        the size-independent one.
+    compiled : CompiledForward or SetCompiledForward
+        Its compiled forward pass (``policy.compiled_for``).
     batch, n_uavs : int
         The decision's shape.
     dprm : ndarray
@@ -109,19 +147,26 @@ class FusedStep:
     def __init__(self, policy, compiled, batch, n_uavs, dprm, grid, pprm, priority):
         self.shape = (batch, n_uavs)
         self.protocol = grid is not None
-        parts = [policy._prm, dprm]
+        fixed = hasattr(compiled, "layout")
+        if fixed:
+            self._kernel, self._net = fixed_decision, (compiled.flat, compiled.layout)
+            fprm, paper = policy._prm, policy.spec.mode != "improved"
+        else:
+            self._kernel = set_decision
+            self._net = (compiled.enc, compiled.head, compiled.pool, compiled.width)
+            fprm, paper = policy._kprm, False
+        parts = [fprm, dprm]
         if self.protocol:
             parts += [grid, pprm]
         parts.append(np.array([1e-9]))  # the ties' tolerance of priority_filter
-        lay, off = [int(policy.spec.mode != "improved"), int(self.protocol), int(priority)], 0
+        lay, off = [int(paper), int(self.protocol), int(priority)], 0
         for q in parts:
             lay += [off, q.size]
             off += q.size
         if not self.protocol:
             lay[_GRID:_GRID] = [0, 0, 0, 0]  # no grid, no pprm
         self._prm = np.concatenate([np.ravel(q) for q in parts]).astype(np.float64)
-        self._lay = np.array(lay[: _EPS + 1], dtype=np.int64)
-        self._cf = compiled
+        self._lay = np.array([*lay[: _EPS + 1], compiled.n_outputs], dtype=np.int64)
         self._zero = np.zeros((batch, n_uavs))
         self._ones = np.ones((batch, n_uavs), dtype=bool)
         # the overload's entry point, called without the dispatcher's type resolution: every
@@ -147,15 +192,15 @@ class FusedStep:
         has_commit = committed is not None
         if not has_commit:
             committed = self._zero
-        cf = self._cf
-        args = (lp, lh, le, info, has_info, committed, has_commit, active, cf.flat, cf.layout,
+        args = (lp, lh, le, info, has_info, committed, has_commit, active, *self._net,
                 self._prm, self._lay, out_u, out_unsafe, out_dir)  # fmt: skip
         if self._entry is not None:
             self._entry(*args)
         else:
-            fixed_decision(*args)
+            self._kernel(*args)
             if self._entry is None:  # the compiled overload of these argument types
-                self._entry = fixed_decision.get_overload(tuple(numba.typeof(a) for a in args))
+                sig = tuple(numba.typeof(a) for a in args)
+                self._entry = self._kernel.get_overload(sig)
         if not self.protocol:
             return out_u, None, None
         return out_u, out_unsafe, out_dir

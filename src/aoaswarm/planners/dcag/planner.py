@@ -312,7 +312,7 @@ class DCAGPlanner(Planner):
     def _fused_step(self, policy, view, context):
         """The :class:`._fused.FusedStep` of this decision, or ``None`` where the one-call
         path does not apply: onnxruntime for this batch, wind (the outbound fallback), a
-        lost UAV."""
+        lost UAV (the size-independent model's masks and the regroup layer)."""
         B = view.positions.shape[0]
         key = (B, view.n_uavs, id(policy), getattr(policy, "forward", None), id(context))
         if self._fused is None or self._fused[0] != key:
@@ -323,18 +323,27 @@ class DCAGPlanner(Planner):
         return step
 
     def _new_fused(self, policy, B, M, context):
-        if not isinstance(policy, DCAGPolicy):
-            return None
-        cf = policy.compiled_for(B * M)
         wind = getattr(context, "wind", None) is not None
-        if cf is None or (self.safety and wind and context.wind_prediction != "none"):
+        if self.safety and wind and context.wind_prediction != "none":
             return None
+        safety = self._sprm if self.safety else None
+        if isinstance(policy, SetPolicy):
+            cf = policy.compiled_for(B * M, M - 1)
+            if cf is None:
+                return None
+            from ._kernels import decide_params
+
+            dprm = decide_params("classes", policy.spec.turn_offsets, policy.spec.u_max, safety)
+        else:
+            cf = policy.compiled_for(B * M)
+            if cf is None:
+                return None
+            dprm = policy._decide_params(safety)
         from ._fused import FusedStep
 
         grid = pprm = None
         if self.safety:
             grid, pprm = _protocol_constants(context)
-        dprm = policy._decide_params(self._sprm if self.safety else None)
         return FusedStep(policy, cf, B, M, dprm, grid, pprm, self.protocol == "priority")
 
     def _fallback(self, u, lp, lh, le, view, context):

@@ -14,4 +14,20 @@ class InputError(ValueError):
     (and its unit where it has one)."""
 
 
-__all__ = ["InputError"]
+def caused_by_interrupt(exc: BaseException) -> bool:
+    """Whether ``exc`` is, or has in its cause chain, a ``KeyboardInterrupt``.
+
+    numba turns a Ctrl-C that lands in its own Python code during a compiled call into
+    ``SystemError(... returned a result with an exception set)`` caused by the interrupt.
+    """
+    seen = set()
+    e = exc
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
+__all__ = ["InputError", "caused_by_interrupt"]

@@ -12,7 +12,7 @@ import sys
 import traceback
 
 from .._threads import limit_blas_threads
-from ..errors import InputError
+from ..errors import InputError, caused_by_interrupt
 from ._common import Parser
 
 #: printed after the traceback of an exception that is not an input error
@@ -79,19 +79,7 @@ def _input_error(command: str, message: str) -> int:
 
 
 def _caused_by_interrupt(exc: BaseException) -> bool:
-    """Whether a ``KeyboardInterrupt`` is in ``exc``'s cause chain.
-
-    numba turns a Ctrl-C that lands in its own Python code during a compiled call into
-    ``SystemError(... returned a result with an exception set)`` caused by the interrupt.
-    """
-    seen = set()
-    e = exc.__cause__ or exc.__context__
-    while e is not None and id(e) not in seen:
-        if isinstance(e, KeyboardInterrupt):
-            return True
-        seen.add(id(e))
-        e = e.__cause__ or e.__context__
-    return False
+    return caused_by_interrupt(exc)
 
 
 def _is_pydantic_error(exc: BaseException) -> bool:

@@ -28,7 +28,7 @@ import functools
 import sys
 from pathlib import Path
 
-from ..errors import InputError
+from ..errors import InputError, caused_by_interrupt
 from ..parallel import (
     ChunkStore,
     chunk_size_for,
@@ -90,8 +90,8 @@ def _run(fn, chunk_args, *, store, workers, scheduler, progress, desc, seed):
             desc=desc,
             seed=seed,
         )
-    except KeyboardInterrupt:
-        if store is None:
+    except (KeyboardInterrupt, SystemError) as exc:  # numba's SystemError of a Ctrl-C
+        if store is None or not caused_by_interrupt(exc):
             raise
         done = len(store.finished())
         raise ScaleOutInterrupted(

@@ -47,6 +47,7 @@ _NOR_INV_R = float(ziggurat_nor_inv_r)
 _MASK52 = np.uint64(0x000FFFFFFFFFFFFF)
 _U8, _U1, _U11, _U58, _U63, _U64, _UFF = (np.uint64(k) for k in (8, 1, 11, 58, 63, 64, 0xFF))
 _TO_DOUBLE = 1.0 / 9007199254740992.0
+_SIGN = np.array([1.0, -1.0])
 
 
 @intrinsic
@@ -116,9 +117,8 @@ def fill_normals(state, out):
             idx = np.int64(r & _UFF)
             r >>= _U8
             rabs = (r >> _U1) & _MASK52
-            x = np.float64(rabs) * _WI[idx]
-            if r & _U1:
-                x = -x
+            x = np.float64(np.int64(rabs)) * _WI[idx]  # rabs < 2**52: exact, signed convert
+            x = x * _SIGN[np.int64(r & _U1)]  # -x where the sign bit is set (exact)
             if rabs < _KI[idx]:
                 out[b, k] = x
                 k += 1

@@ -45,7 +45,7 @@ def test_run_streams_compiled_equals_numpy(monkeypatch, block_doubles):
         monkeypatch.setattr(streams, "BLOCK_DOUBLES", bd)
         a = RunStreams(4, runs, 30, 10, impl="numpy")
         b = RunStreams(4, runs, 30, 10)
-        assert a.block == b.block
+        assert a.block == b.block and b.impl == "compiled"
         for _ in range(10):
             assert np.array_equal(a.next(), b.next())
 

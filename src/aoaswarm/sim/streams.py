@@ -34,12 +34,15 @@ class RunStreams:
         if impl not in STREAM_IMPLS:
             raise InputError(f"`impl` must be one of {STREAM_IMPLS}, got {impl!r}")
         bits = [np.random.PCG64(run_seed(seed, b)) for b in runs]
+        if impl == "compiled":
+            try:  # the kernel reads numba's copy of numpy's ziggurat tables (private module)
+                from ._normals import pcg_states
+            except ImportError:  # pragma: no cover - a numba without them: the reference
+                impl = "numpy"
         self.impl = impl
         if impl == "numpy":
             self.gens = [np.random.Generator(bg) for bg in bits]
         else:
-            from ._normals import pcg_states
-
             self._state = pcg_states(bits)
         self.n = n_draw
         self.block = max(1, min(n_times, BLOCK_DOUBLES // max(1, len(runs) * n_draw)))

@@ -118,3 +118,43 @@ def test_closed_loop_fast_paths_equal_references(monkeypatch, planner, name, upd
             assert fast[k] is None, k
         else:
             assert np.array_equal(a, fast[k], equal_nan=True), k
+
+
+@pytest.mark.parametrize("loss", [0.0, 0.3])
+def test_comms_delivered_compiled_equals_numpy(loss):
+    """Range test on random swarms, pairs exactly at the limit included."""
+    from aoaswarm.sim.comms import CommsModel
+
+    rng = np.random.default_rng(11)
+    B, M = 300, 4
+    pos = rng.normal(0.0, 800.0, (B, M, 2))
+    pos[:50, 0] = np.round(pos[:50, 0])
+    pos[:50, 1] = pos[:50, 0] + (600.0, 800.0)  # |d| = 1000 exactly: on the limit
+    z = rng.standard_normal((B, M * M + M))
+    model = CommsModel(0, loss, 1000.0, 1)
+    ref = model.delivered(pos, z, impl="numpy")
+    out = model.delivered(pos, z)
+    assert np.array_equal(ref[0], out[0]) and np.array_equal(ref[1], out[1])
+    assert not ref[0].all()
+    if loss == 0.0:
+        assert ref[0][:50, 0, 1].all()  # on the limit: delivered
+
+
+@pytest.mark.parametrize("latency", [0, 2])
+def test_comms_state_compiled_equals_numpy(latency):
+    """Beliefs over 8 exchanges with random deliveries (and what each exchange returns)."""
+    from aoaswarm.sim.comms import CommsModel, CommsState, Message
+
+    rng = np.random.default_rng(latency)
+    B, M = 50, 3
+    model = CommsModel(latency, 0.2, np.inf, 0)
+    p0, h0 = rng.normal(0, 1e3, (B, M, 2)), rng.normal(0, 1, (B, M))
+    states = [CommsState(model, p0, h0, impl=i) for i in ("numpy", "compiled")]
+    for t in range(8):
+        pos, head = rng.normal(0, 1e3, (B, M, 2)), rng.normal(0, 1, (B, M))
+        got = rng.random((B, M, M)) < 0.6
+        msg = Message(pos, head, rng.normal(0, 1, (B, M)), got, t)
+        arrived = [st.exchange(msg, pos, head) for st in states]
+        assert (arrived[0] is None) == (arrived[1] is None) == (t < latency)
+        assert np.array_equal(states[0].positions, states[1].positions)
+        assert np.array_equal(states[0].headings, states[1].headings)

@@ -50,7 +50,7 @@ class CommsModel:
         """Normals per run and step: ``M*M`` broadcasts + ``M`` commands (0 if lossless)."""
         return n_uavs * n_uavs + n_uavs if self.loss_prob > 0.0 else 0
 
-    def delivered(self, positions, z) -> tuple[np.ndarray, np.ndarray]:
+    def delivered(self, positions, z, *, impl="compiled") -> tuple[np.ndarray, np.ndarray]:
         """Delivery masks of this step's messages.
 
         Parameters
@@ -66,13 +66,21 @@ class CommsModel:
             ``broadcast[b, a, j]``: receiver ``a`` gets ``j``'s message (True on the diagonal).
         command : ndarray of bool, shape (B, M)
             UAV ``j`` gets a central command from the leader.
+
+        ``impl="compiled"`` runs the range test as :func:`aoaswarm.sim._comms_kernel.in_range`
+        (the same booleans); ``"numpy"`` is the reference.
         """
         B, M = positions.shape[:2]
         ok = np.ones((B, M, M), dtype=bool)
         cmd = np.ones((B, M), dtype=bool)
         if np.isfinite(self.range_limit):
-            d = positions[:, :, None, :] - positions[:, None, :, :]
-            ok &= d[..., 0] ** 2 + d[..., 1] ** 2 <= self.range_limit**2
+            if impl == "numpy":
+                d = positions[:, :, None, :] - positions[:, None, :, :]
+                ok &= d[..., 0] ** 2 + d[..., 1] ** 2 <= self.range_limit**2
+            else:
+                from ._comms_kernel import in_range
+
+                in_range(np.ascontiguousarray(positions, dtype=np.float64), self.range_limit**2, ok)
             cmd = ok[:, :, self.leader].copy()
         if self.loss_prob > 0.0:
             thr = ndtri(self.loss_prob)
@@ -108,9 +116,12 @@ class CommsState:
         The shared estimate each UAV last received from the fusion node.
     """
 
-    def __init__(self, model: CommsModel, positions, headings):
+    def __init__(self, model: CommsModel, positions, headings, *, impl="compiled"):
         B, M = positions.shape[:2]
         self.model = model
+        #: "compiled": beliefs merged by :func:`aoaswarm.sim._comms_kernel.merge_beliefs`
+        #: (identical values); "numpy": the reference
+        self.impl = impl
         self.positions = np.broadcast_to(positions[:, None], (B, M, M, 2)).copy()
         self.headings = np.broadcast_to(headings[:, None], (B, M, M)).copy()
         self.estimates: np.ndarray | None = None
@@ -127,6 +138,23 @@ class CommsState:
         if len(self._queue) > self.model.latency_steps:
             arrived = self._queue.pop(0)
             d = arrived.delivered
+            if self.impl != "numpy":
+                from ._comms_kernel import merge_beliefs
+
+                pos, head = np.empty_like(self.positions), np.empty_like(self.headings)
+                merge_beliefs(
+                    np.ascontiguousarray(d),
+                    np.ascontiguousarray(arrived.positions, dtype=np.float64),
+                    np.ascontiguousarray(arrived.headings, dtype=np.float64),
+                    self.positions,
+                    self.headings,
+                    np.ascontiguousarray(own_positions, dtype=np.float64),
+                    np.ascontiguousarray(own_headings, dtype=np.float64),
+                    pos,
+                    head,
+                )
+                self.positions, self.headings = pos, head
+                return arrived
             self.positions = np.where(d[..., None], arrived.positions[:, None], self.positions)
             self.headings = np.where(d, arrived.headings[:, None], self.headings)
         M = own_positions.shape[1]

@@ -284,7 +284,7 @@ class _Loop:
             return _Shared(s_est, z_est, None, pos, head, local, local_h, None, None, q_est)
         eye = np.eye(M, dtype=bool)
         zc = z[:, M * self.N + self.n_wind :] if self.comms.loss_prob else None
-        ok, cmd_ok = self.comms.delivered(pos, zc)
+        ok, cmd_ok = self.comms.delivered(pos, zc, impl=self.impl)
         if self.flt.cfg.affects_comms:  # lost UAVs send nothing; blackouts (sim.faults)
             ok, cmd_ok = self.flt.deliveries(t, ok, cmd_ok, lead)
         arrived = cstate.exchange(Message(pos, head, mean, ok, t, scatter), pos, head)
@@ -407,7 +407,7 @@ class _Loop:
         streams = RunStreams(self.seed, self.runs, self.n_draw, K + 1, impl=self.impl)
         self.flt = flt = FaultState(sc.faults, B, M)
         perfect = self.comms.perfect and not sc.faults.affects_comms
-        cstate = None if perfect else CommsState(self.comms, pos0, head0)
+        cstate = None if perfect else CommsState(self.comms, pos0, head0, impl=self.impl)
         pl.reset(batch=B, n_uavs=M, context=ctx)
         commands = CommandLink(head0, sc.swarm.dt, c.u_max)
 

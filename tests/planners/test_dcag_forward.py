@@ -5,7 +5,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from aoaswarm.planners.dcag import DCAGPlanner, forward
+from aoaswarm.planners.dcag import DCAGPlanner, _tiles, forward
 from aoaswarm.planners.dcag.forward import CompiledForward
 from aoaswarm.planners.dcag.policy import DCAGPolicy
 from aoaswarm.sim import preset, run_simulation
@@ -78,7 +78,7 @@ def test_tanh32_is_onnxruntime_tanh_bit_for_bit():
     @numba.njit(fastmath={"contract"})  # inlined: the caller's flags (mlp_forward's) apply
     def apply(a, out):
         for i in range(a.size):
-            out[i] = forward.tanh32(a[i])
+            out[i] = _tiles.tanh32(a[i])
 
     got = np.empty_like(v)
     apply(v, got)

@@ -17,7 +17,8 @@ applied to the registers before the store. A row's result does not depend on the
 falls in. Weights are float32 ``[W; b]`` ``(n_in + 1, n_pad)`` (:func:`padded`: the bias the
 last row, zero columns up to a multiple of :data:`LANES`).
 
-Users: :mod:`._set_forward` (the size-independent model). numba's disk cache does not notice
+Users: :mod:`._set_forward` (the size-independent model) and :mod:`.forward` (the per-M
+nets). numba's disk cache does not notice
 a change here in a cached caller elsewhere: clear ``__pycache__`` after editing this module.
 """
 
@@ -195,6 +196,42 @@ def dense(src, n_rows, wb, act, dst):
                 _h41(src, r, n_in, wb, j, dst)
             else:
                 _t41(src, r, n_in, wb, j, dst)
+
+
+_r8, _r4, _r2, _r1 = (tile(1, v, False) for v in (8, 4, 2, 1))
+_q8, _q4, _q2, _q1 = (tile(1, v, True) for v in (8, 4, 2, 1))
+
+
+@numba.njit(cache=True, error_model="numpy")
+def dense_row(src, r, wb, act, dst):
+    """Row ``r`` alone of :func:`dense` (the same bits): tiles of 1 row x 64, 32, 16 and 8
+    outputs (one row uses each weight once: load-bound, 24 GMAC/s on this VM, where a 4-row
+    tile would compute three rows for nothing)."""
+    n_in, n_out = wb.shape[0] - 1, wb.shape[1]
+    j = 0
+    while j + 64 <= n_out:
+        if act:
+            _q8(src, r, n_in, wb, j, dst)
+        else:
+            _r8(src, r, n_in, wb, j, dst)
+        j += 64
+    if j + 32 <= n_out:
+        if act:
+            _q4(src, r, n_in, wb, j, dst)
+        else:
+            _r4(src, r, n_in, wb, j, dst)
+        j += 32
+    if j + 16 <= n_out:
+        if act:
+            _q2(src, r, n_in, wb, j, dst)
+        else:
+            _r2(src, r, n_in, wb, j, dst)
+        j += 16
+    if j < n_out:
+        if act:
+            _q1(src, r, n_in, wb, j, dst)
+        else:
+            _r1(src, r, n_in, wb, j, dst)
 
 
 def padded(w, b):

@@ -13,9 +13,13 @@ onnxruntime's own float32 arithmetic, agent by agent:
 
 - ``MatMul`` then ``Add``: each output starts from 0, the products are added in input order
   with one fused multiply-add each (the accumulation order of onnxruntime's MLAS GEMM
-  kernel), then the bias is added (:func:`dense32`);
+  kernel), then the bias is added;
 - ``Tanh``: MLAS's rational approximation :math:`v P(v^2) / Q(v^2)`, :math:`v =
-  \mathrm{clip}(x, -9, 9)` (:func:`tanh32`).
+  \mathrm{clip}(x, -9, 9)`;
+
+both in the register tiles of :mod:`._tiles` (agent ``a``'s rows of all runs through its
+layers together; one run: tiles of 1 row x 64 outputs, ~24 GMAC/s on the 2-core VM against
+~11 for the same order written as numba loops).
 
 The outputs are then onnxruntime's **bit for bit** whenever onnxruntime runs its GEMM
 (two or more runs in the batch): 0 difference on 10^5 random feature rows of every bundled
@@ -39,6 +43,8 @@ import itertools
 import numba
 import numpy as np
 
+from ._tiles import dense, dense_row, padded
+
 #: what :class:`~aoaswarm.planners.dcag.policy.DCAGPolicy` uses by default: the compiled
 #: pass for small calls, onnxruntime for large ones (the same bits either way: module
 #: docstring); ``"compiled"`` and ``"onnxruntime"`` force one of them
@@ -51,106 +57,54 @@ DEFAULT_FORWARD = "auto"
 COMPILED_MAX_MACS = 500_000
 
 
-_F32 = np.float32
-# onnxruntime's Tanh (MLAS ``MlasComputeTanh``): the rational minimax form on [-9, 9]
-_TA = tuple(_F32(v) for v in (4.89352455891786e-03, 6.37261928875436e-04, 1.48572235717979e-05,
-                               5.12229709037114e-08, -8.60467152213735e-11,
-                               2.00018790482477e-13, -2.76076847742355e-16))  # fmt: skip
-_TB = tuple(_F32(v) for v in (4.89352518554385e-03, 2.26843463243900e-03,
-                               1.18534705686654e-04, 1.19825839466702e-06))  # fmt: skip
-_A1, _A3, _A5, _A7, _A9, _A11, _A13 = _TA
-_B0, _B2, _B4, _B6 = _TB
-_LO, _HI = _F32(-9.0), _F32(9.0)
-
-
-@numba.njit(inline="always", cache=True, error_model="numpy", fastmath={"contract"})
-def tanh32(x):
-    r""":math:`\tanh x` in float32 as onnxruntime computes it: :math:`v = \mathrm{clip}(x, -9,
-    9)`, :math:`s = v^2`, :math:`v\,P(s) / Q(s)` (degree 6 / 3 in ``s``, Horner, one FMA per
-    step; branch-free, so the output loops vectorize). Inlined: the bits are onnxruntime's
-    where the caller is compiled with ``fastmath={"contract"}`` (the FMAs), as
-    :func:`mlp_forward` is."""
-    v = min(max(x, _LO), _HI)
-    s = v * v
-    p = s * _A13 + _A11
-    p = p * s + _A9
-    p = p * s + _A7
-    p = p * s + _A5
-    p = p * s + _A3
-    p = p * s + _A1
-    q = s * _B6 + _B4
-    q = q * s + _B2
-    q = q * s + _B0
-    return (p * v) / q
-
-
-@numba.njit(inline="always", cache=True, error_model="numpy", fastmath={"contract"})
-def dense32(h, n_in, wa, ba, acc):
-    """``acc[j] = (sum_i h[i] wa[i, j]) + ba[j]`` in float32: the products added from zero in
-    input order, one FMA each, then the bias (onnxruntime's ``MatMul`` then ``Add``, bit for
-    bit), four inputs per pass over the outputs."""
-    n_out = wa.shape[1]
-    for j in range(n_out):
-        acc[j] = _F32(0.0)
-    n4 = n_in - n_in % 4
-    for i in range(0, n4, 4):
-        h0, h1, h2, h3 = h[i], h[i + 1], h[i + 2], h[i + 3]
-        w0, w1, w2, w3 = wa[i], wa[i + 1], wa[i + 2], wa[i + 3]
-        for j in range(n_out):
-            t = acc[j]
-            t += h0 * w0[j]
-            t += h1 * w1[j]
-            t += h2 * w2[j]
-            t += h3 * w3[j]
-            acc[j] = t
-    for i in range(n4, n_in):
-        hi = h[i]
-        wi = wa[i]
-        for j in range(n_out):
-            acc[j] += hi * wi[j]
-    for j in range(n_out):
-        acc[j] = acc[j] + ba[j]
-
-
-#: ``layout`` header of :func:`mlp_forward`: number of layers, widest layer, outputs, relu
+#: ``layout`` header of :func:`mlp_forward`: number of layers, widest layer, outputs, relu;
+#: then per layer ``[offset, n_in, n_pad, 0]``
 _L_N, _L_WIDTH, _L_OUT, _L_RELU, _L_HEAD = 0, 1, 2, 3, 4
 
 
-@numba.njit(cache=True, error_model="numpy", nogil=True, fastmath={"contract"})
+@numba.njit(cache=True, error_model="numpy", nogil=True)
 def mlp_forward(x, flat, layout, out):
     """``out[b, a] = MLP_a(x[b, a])`` for float32 ``x`` ``(B, M, F)`` into float32 ``out``
     ``(B, M, O)``.
 
-    ``flat``: every layer's float32 weights ``(M, n_in, n_out)`` and biases ``(M, n_out)``
-    (the ONNX initializers; the last layer's outputs padded with zero columns to a multiple
-    of 8, ``O`` <= its width), one after the other; ``layout`` (int64): ``[n_layers, width,
-    O, relu]``, then per layer ``[weight offset, n_in, n_out, bias offset]``
-    (:class:`CompiledForward` builds both).
+    ``flat``: for every layer and agent the float32 ``[W_a; b_a]`` ``(n_in + 1, n_pad)``
+    (:func:`._tiles.padded`: the ONNX initializers, the bias the last row, zero columns up
+    to a multiple of 8), one after the other; ``layout`` (int64): ``[n_layers, width, O,
+    relu]``, then per layer ``[offset, n_in, n_pad, 0]`` (:class:`CompiledForward` builds
+    both). Agent ``a``'s ``B`` rows go through its layers together (:func:`._tiles.dense`:
+    tiles of 4 rows; one run: :func:`._tiles.dense_row`), ReLU applied after the store.
     """
     nb, m, nf = x.shape
     n_layers, width = layout[_L_N], layout[_L_WIDTH]
     relu = layout[_L_RELU] != 0
     n_o = out.shape[2]
-    h = np.empty(width, np.float32)
-    acc = np.empty(width, np.float32)
-    for b in range(nb):
-        for a in range(m):
+    rows = -(-max(nb, 1) // 4) * 4
+    s0 = np.zeros((rows, width), dtype=np.float32)
+    s1 = np.zeros((rows, width), dtype=np.float32)
+    for a in range(m):
+        for b in range(nb):
             for i in range(nf):
-                h[i] = x[b, a, i]
-            for layer in range(n_layers):
-                q = _L_HEAD + 4 * layer
-                w_off, n_in, n_out, b_off = layout[q], layout[q + 1], layout[q + 2], layout[q + 3]
-                wa = flat[w_off + a * n_in * n_out : w_off + (a + 1) * n_in * n_out]
-                dense32(h, n_in, wa.reshape((n_in, n_out)), flat[b_off + a * n_out :], acc)
-                if layer == n_layers - 1:
-                    for j in range(n_o):
-                        out[b, a, j] = acc[j]
-                elif relu:
-                    for j in range(n_out):
-                        h[j] = acc[j] if acc[j] > 0.0 else _F32(0.0)
-                else:
-                    for j in range(n_out):
-                        h[j] = tanh32(acc[j])
+                s0[b, i] = x[b, a, i]
+        src, dst = s0, s1
+        for layer in range(n_layers):
+            q = _L_HEAD + 4 * layer
+            off, n_in, n_pad = layout[q], layout[q + 1], layout[q + 2]
+            size = (n_in + 1) * n_pad
+            wb = flat[off + a * size : off + (a + 1) * size].reshape((n_in + 1, n_pad))
+            act = layer < n_layers - 1
+            if nb == 1:
+                dense_row(src, 0, wb, act and not relu, dst)
+            else:
+                dense(src, nb, wb, act and not relu, dst)
+            if act and relu:
+                for b in range(nb):
+                    for j in range(n_pad):
+                        if not dst[b, j] > 0.0:  # onnxruntime's Relu: max(x, 0)
+                            dst[b, j] = 0.0 if dst[b, j] == dst[b, j] else dst[b, j]
+            src, dst = dst, src
+        for b in range(nb):
+            for j in range(n_o):
+                out[b, a, j] = src[b, j]
 
 
 class CompiledForward:
@@ -204,19 +158,15 @@ class CompiledForward:
         self.relu = acts[:1] == ["Relu"]
         self.n_uavs, self.n_features = ws[0].shape[0], ws[0].shape[1]
         self.n_outputs = ws[-1].shape[2]
-        # the kernel's copy (mlp_forward): the last layer padded with zero outputs to a
-        # multiple of 8, everything in one float32 array
-        pad = -self.n_outputs % 8
-        m = self.n_uavs
-        last_w = np.concatenate([ws[-1], np.zeros((m, ws[-1].shape[1], pad), np.float32)], 2)
-        last_b = np.concatenate([bs[-1], np.zeros((m, pad), np.float32)], 1)
-        kw, kb = (*ws[:-1], last_w), (*bs[:-1], last_b)
-        self.width = max([self.n_features] + [w.shape[2] for w in kw])
+        # the kernel's copy (mlp_forward): every layer and agent as [W_a; b_a], the columns
+        # padded to a multiple of 8, in one float32 array
+        kw = [[padded(w[a], b[a]) for a in range(self.n_uavs)] for w, b in zip(ws, bs, strict=True)]
+        self.width = max([self.n_features] + [k[0].shape[1] for k in kw])
         parts, layout, off = [], [len(kw), self.width, self.n_outputs, int(self.relu)], 0
-        for w, b in zip(kw, kb, strict=True):
-            layout += [off, w.shape[1], w.shape[2], off + w.size]
-            parts += [w.ravel(), b.ravel()]
-            off += w.size + b.size
+        for k in kw:
+            layout += [off, k[0].shape[0] - 1, k[0].shape[1], 0]
+            parts += [wb.ravel() for wb in k]
+            off += sum(wb.size for wb in k)
         self.flat = np.concatenate(parts).astype(np.float32)
         self.layout = np.array(layout, dtype=np.int64)
         #: multiply-adds per feature row (one agent of one run)

@@ -167,27 +167,47 @@ def test_early_exit_is_faster_than_checking_every_candidate():
 
 @pytest.mark.slow
 def test_single_run_decision_with_the_compiled_forward_against_a_bare_numpy_forward():
-    # issue 15's yardstick at M = 8 (bench_dcag's untrained 64x64 nets, one run): the whole
-    # decision (view check, features, compiled forward, decoding, filter, protocol) over a
-    # bare numpy float32 forward of the same nets; measured 2.2-2.4 (was 4.6 before the
-    # early exit); the issue asks <= 1 (not met, BENCHMARKS.md dcag); this guards 3.5
+    # issue 15's yardstick at M = 8 (bench_dcag's untrained 64x64 fixed-size nets, one run):
+    # the whole decision (view check, features, compiled forward, decoding, filter, protocol:
+    # one fused call) over a bare numpy float32 forward of the same nets; measured 1.07-1.09
+    # on a quiet VM (was 2.2-2.4 with the calls one by one, 4.6 before the early exit); the
+    # issue asks <= 1 (not met by 7-9 % for this net; the bundled M = 2, 3 nets: 0.94-0.96);
+    # this guards 1.35 (load noise)
     import tempfile
     from pathlib import Path
 
     from aoaswarm.learning.bench import _numpy_forward, _policy_for, _state
     from aoaswarm.learning.dataset import default_context
-    from aoaswarm.planners.dcag.policy import DCAGPolicy
 
     ctx = default_context()
     rng = np.random.default_rng(0)
     with tempfile.TemporaryDirectory() as tmp:
         policy, _ = _policy_for(8, ctx, Path(tmp))
-    cf = DCAGPolicy(policy._model, source=policy.source)
-    cf.forward = "compiled"
-    planner = DCAGPlanner(cf)
+    planner = DCAGPlanner(policy)  # as installed: the compiled forward for one run
     planner.reset(batch=1, n_uavs=8, context=ctx)
     one = _state(1, 8, rng)
     t_plan, t_bare = _best_interleaved(
         [lambda: planner.plan(one, ctx, rng), _numpy_forward(policy, one)], 300
     )
-    assert t_plan / t_bare <= 3.5, (t_plan, t_bare)
+    assert planner._fused[1] is not None
+    assert t_plan / t_bare <= 1.35, (t_plan, t_bare)
+
+
+@pytest.mark.slow
+def test_default_model_decision_against_a_bare_numpy_forward_of_its_network():
+    # the default DCAG (the size-independent model) at M = 8, one run: the whole fused
+    # decision over a bare numpy float32 forward of its network (encoder on the 56
+    # neighbour rows, pooling, head on the 8 agents); measured 0.35-0.39; the issue asks <= 1
+    from aoaswarm.learning.bench import _numpy_set_forward, _state
+    from aoaswarm.learning.dataset import default_context
+
+    ctx = default_context()
+    rng = np.random.default_rng(0)
+    planner = DCAGPlanner()
+    planner.reset(batch=1, n_uavs=8, context=ctx)
+    one = _state(1, 8, rng)
+    t_plan, t_bare = _best_interleaved(
+        [lambda: planner.plan(one, ctx, rng), _numpy_set_forward(planner.policy, 8)], 300
+    )
+    assert planner._fused[1] is not None
+    assert t_plan / t_bare <= 0.8, (t_plan, t_bare)

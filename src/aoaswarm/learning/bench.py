@@ -27,6 +27,9 @@ Per M it times, on this machine, in one run:
   is bundled): the same single-run and batched decisions of the size-independent policy
   (:mod:`aoaswarm.planners.dcag.setpolicy`, with the safety filter), timed in the same rounds
   as the compiled fixed-size step; ``set_over_fixed``: its single-run time / the fixed-size one;
+  ``set_numpy_forward_time_s``: a bare numpy float32 forward pass of the size-independent
+  network for the M agents of one run (``set_decision_over_numpy_forward``: issue 15's
+  yardstick for the default model);
 - ``labelling_configs_per_s`` (M in ``LABEL_SIZES``): dataset labelling rate of
   :func:`~aoaswarm.learning.dataset.generate_chunk` (CRTO fast, no spot check).
 
@@ -225,6 +228,7 @@ def bench_dcag(
             if set_planner is not None:
                 set_planner.reset(batch=1, n_uavs=m, context=context)
                 timed.append(lambda: set_planner.plan(one, context, rng))  # noqa: B023
+                timed.append(_numpy_set_forward(set_planner.policy, m))
             t_one, t_ref, t_cf, t_bare, t_ort, *t_set = _paired_times(timed, repeats)
             t_pol = _median_time(
                 lambda: policy.decide(  # noqa: B023
@@ -281,6 +285,8 @@ def bench_dcag(
             }
             if set_planner is not None:
                 row["set_decision_time_s"] = t_set[0]
+                row["set_numpy_forward_time_s"] = t_set[1]
+                row["set_decision_over_numpy_forward"] = t_set[0] / t_set[1]
                 row["set_decisions_per_s_batched"] = max(set_batch.values())
                 row["set_over_fixed"] = t_set[0] / t_one
             if m in LABEL_SIZES:

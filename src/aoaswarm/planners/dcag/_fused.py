@@ -2,7 +2,8 @@ r"""One compiled call per DCAG swarm decision (issue 15): features, networks, fi
 
 :func:`fixed_decision` runs, for a fixed-size (per-M) model in calm air and without a lost
 UAV, the four steps of :meth:`~.planner.DCAGPlanner.plan` that otherwise cross from Python
-into numba one by one:
+into numba one by one (:func:`set_decision` the same for the size-independent model, with its
+features and network: :mod:`._set_kernel`, :mod:`._set_forward`):
 
 1. the features (:func:`._kernels.encode_improved` or :func:`._kernels.encode_paper`);
 2. the networks (:func:`.forward.mlp_forward`, onnxruntime's float32 arithmetic bit for bit);
@@ -13,9 +14,10 @@ into numba one by one:
 The functions are the same compiled functions the step-by-step path calls, on the same
 arguments, so the decisions, the unsafe flags and the committed orbit directions are the
 same bits (``tests/planners/test_dcag_fused.py``); what the fusion removes is the Python
-between them: argument checks, array allocation and seven dispatches (~15 us of a 43 us
-decision at M = 8, BENCHMARKS.md, dcag). :class:`FusedStep` holds the scratch arrays of one
-``(B, M)`` and the constants of one context.
+between them: argument checks, array allocation and seven dispatches (measured at M = 8,
+one run: the fixed-size decision 43 -> 19-23 us with the faster forward pass, the default
+model's 131 -> 33 us; BENCHMARKS.md, dcag). :class:`FusedStep` holds the constants of one
+``(B, M)``, policy and context.
 
 numba's disk cache keys a cached function on its own module's source only: after an edit of
 one of the modules this kernel calls, clear ``__pycache__`` (a fresh install has no cache).

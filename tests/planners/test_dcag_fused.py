@@ -66,28 +66,9 @@ def _close_swarm(B, m, rng):
     ],
 )
 def test_fused_step_equals_the_step_by_step_path(m, kind, options):
-    ctx = default_context()
     policy = _policy(m, kind)
     policy.forward = "compiled"
-    fused, steps = _pair(policy, **options)
-    rng = np.random.default_rng(10 * m + len(options))
-    changed = 0
-    for B in (1, 7, 40):
-        fused.reset(batch=B, n_uavs=m, context=ctx)
-        steps.reset(batch=B, n_uavs=m, context=ctx)
-        for k in range(6):  # the committed directions carry over from step to step
-            view = _close_swarm(B, m, rng) if k % 2 else _state(B, m, rng)
-            u_f, u_s = fused.plan(view, ctx, rng), steps.plan(view, ctx, rng)
-            assert fused._fused[1] is not None and steps._fused[1] is None
-            np.testing.assert_array_equal(u_f, u_s)
-            if options.get("safety", True):
-                np.testing.assert_array_equal(fused.last_unsafe, steps.last_unsafe)
-                np.testing.assert_array_equal(fused._commit, steps._commit)
-                proposal = policy.decide(view.local_positions, view.local_headings,
-                                         view.local_estimates)  # fmt: skip
-                changed += int((u_f != proposal).sum())
-    if options.get("safety", True):  # the filter / protocol acted: the safety part compared
-        assert changed > 0
+    _compare(*_pair(policy, **options), policy, m, (1, 7, 40), 10 * m + len(options), options)
 
 
 @pytest.mark.parametrize(("m", "options"), [(2, {}), (3, {}), (8, {}), (12, {}),
@@ -95,19 +76,33 @@ def test_fused_step_equals_the_step_by_step_path(m, kind, options):
 def test_fused_set_model_equals_the_step_by_step_path(m, options):
     # the default model (size-independent): features, compiled set network, decoding and
     # filter, protocol in one call against SetPolicy.decide_fast + the protocol wrapper
-    ctx = default_context()
     fused, steps = _pair("set", **options)
-    rng = np.random.default_rng(m)
-    for B in (1, 9):
+    fused.reset(batch=1, n_uavs=m, context=default_context())  # loads the bundled model
+    _compare(fused, steps, fused.policy, m, (1, 9), m, options)
+
+
+def _compare(fused, steps, policy, m, batches, seed, options):
+    """Six steps per batch size (the committed directions carry over): the same headings,
+    unsafe flags and committed directions; with safety, the filter or the protocol must have
+    changed some of the network's proposals (so the safety part is compared too)."""
+    ctx = default_context()
+    rng = np.random.default_rng(seed)
+    safety = options.get("safety", True)
+    changed = 0
+    for B in batches:
         fused.reset(batch=B, n_uavs=m, context=ctx)
         steps.reset(batch=B, n_uavs=m, context=ctx)
         for k in range(6):
             view = _close_swarm(B, m, rng) if k % 2 else _state(B, m, rng)
-            np.testing.assert_array_equal(fused.plan(view, ctx, rng), steps.plan(view, ctx, rng))
+            u_f, u_s = fused.plan(view, ctx, rng), steps.plan(view, ctx, rng)
             assert fused._fused[1] is not None and steps._fused[1] is None
-            if options.get("safety", True):
+            np.testing.assert_array_equal(u_f, u_s)
+            if safety:
                 np.testing.assert_array_equal(fused.last_unsafe, steps.last_unsafe)
                 np.testing.assert_array_equal(fused._commit, steps._commit)
+                lp, lh, le = view.local_positions, view.local_headings, view.local_estimates
+                changed += int((u_f != policy.decide(lp, lh, le)).sum())
+    assert changed > 0 or not safety
 
 
 def test_fused_path_is_the_default_and_is_left_where_it_does_not_apply():
